@@ -1,0 +1,231 @@
+"""The one entry point every front end uses: ``inspect`` and ``run`` a scenario.
+
+``run(scn, base_dir, out_dir, progress)`` builds the scene, chooses the model, simulates
+and writes every output file into ``out_dir`` atomically (a temporary sibling folder,
+renamed at the end), so a failed or refused run leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from engine import io
+from engine.config import Scenario, c_v_of, canonical_json, load_scenario  # noqa: F401 - re-export
+from engine.errors import ScenarioError
+from engine.kernels import KERNELS
+from engine.outputs import Recorder
+from engine.rheology import LAWS, pack_params
+from engine.scene import Scene, build_scene
+from engine.select import choose_phases, choose_pore_pressure
+from engine.solver import Cancelled, Numerics, Particles, Physics, simulate
+
+__all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario"]
+
+PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
+            "final_pore_pressure.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
+
+
+def inspect(scn: Scenario, base_dir: Path | str | None = None) -> dict:
+    """Validate the scenario's rasters and geometry without running; counts for limits."""
+    scene = build_scene(scn, base_dir)
+    model = _model_choice(scn, scene)
+    return {"n_particles": int(scene.n), "n_cells": int(scene.terrain.z.size), "crs": scene.terrain.crs,
+            "dimension": scn.scenario.dimension, "spacing_m": scene.spacing,
+            "volume_m3": float(scene.M.sum()), "model": model}
+
+
+def _model_choice(scn: Scenario, scene: Scene) -> dict:
+    phases, why_ph = choose_phases(scn)
+    pp, why_pp = choose_pore_pressure(scn, scene.drained is not None and bool(scene.drained.any()))
+    return {"phases": phases, "phases_reason": why_ph, "pore_pressure": pp, "pore_pressure_reason": why_pp}
+
+
+def prepare(scn: Scenario, scene: Scene):
+    """Physics, Numerics and Particles of a scenario (the solver's inputs)."""
+    dim = scn.scenario.dimension
+    mat = scn.material
+    r = scn.release
+    n = 1.0 - r.solid_fraction
+    rho = r.solid_fraction * mat.rho_s + n * mat.rho_w
+    saturated = mat.saturated if mat.saturated is not None else (n > 0 and mat.rho_w > 0)
+    rho_b = rho - mat.rho_w if saturated else rho
+    law = LAWS[scn.model.rheology["law"]]
+    lp = law.params.model_validate(scn.model.rheology)
+    params = pack_params(lp, rho, rho_b, mat.g)
+    choice = _model_choice(scn, scene)
+    pp = scn.model.pore_pressure
+    c_v = c_v_of(scn, None)
+    alpha = (1 + pp.nu) / (3 * (1 - pp.nu))
+    E_m = pp.k_v / alpha if pp.k_v is not None else 0.0
+    scheme = {"ftcs": 0, "theta": 1, "cn": 1, "auto": 2}[pp.scheme]
+    phys = Physics(g=mat.g, rho=rho, rho_b=rho_b, rho_w=mat.rho_w, law_id=law.law_id, law_params=params,
+                   curvature=scn.model.curvature, pore_model=choice["pore_pressure"], c_v=c_v, E_m=E_m,
+                   nz=pp.nz, fd_scheme=scheme, fd_theta=pp.theta, drained=scene.drained)
+    res = scn.numerics.resolved(dim)
+    nm = scn.numerics
+    num = Numerics(dim=dim, kernel_id=KERNELS[nm.kernel], integrator=res["integrator"], cfl=res["cfl"],
+                   alpha=nm.artificial_viscosity, shepard=nm.height == "shepard", smoothing=nm.smoothing,
+                   stop_ke_fraction=nm.stop_ke_fraction, max_steps=nm.max_steps,
+                   hsm_max_factor=nm.smoothing_max_factor or (50.0 if dim == 1 else 6.0))
+    N = scene.n
+    cos = scene.h0 / scene.H0
+    pb = np.zeros(N)
+    if choice["pore_pressure"] != "none":
+        pb = r.p_rel * rho_b * mat.g * cos * scene.h0
+    P = Particles(x=scene.x.copy(), v=np.zeros((N, 2)), M=scene.M.copy(), H=scene.H0.copy(),
+                  hsm=np.full(N, nm.smoothing_factor * scene.spacing), pb=pb,
+                  active=np.ones(N, np.bool_))
+    return phys, num, P, choice
+
+
+def simulate_scenario(scn: Scenario, base_dir=None, progress=None, keep_frames=True):
+    """Run a scenario in memory: returns (scene, recorder, result, choice)."""
+    if scn.numerics.threads:
+        import numba
+
+        numba.set_num_threads(min(scn.numerics.threads, numba.config.NUMBA_NUM_THREADS))
+    scene = build_scene(scn, base_dir)
+    phys, num, P, choice = prepare(scn, scene)
+    rec = Recorder(scene.terrain, scn.scenario.dimension, num.kernel_id, scene.origin,
+                   scn.report.front_threshold, phys.rho_b, scn.terrain.kind is not None,
+                   keep_frames=keep_frames)
+    end = scn.scenario.end_time
+
+    def _prog(t, info):
+        if progress is not None:
+            progress(min(t / end, 1.0), t, info)
+
+    res = simulate(P, scene.terrain, scene.walls, phys, num, end, scn.scenario.output_interval,
+                   on_output=rec, progress=_prog)
+    return scene, rec, res, choice
+
+
+def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) -> dict:
+    runout, fx = rec.runout()
+    P = res.particles
+    v0 = float(scene.M.sum())
+    vf = float(P.M[P.active].sum())
+    err = (vf + res.volume_left_domain - v0) / v0
+    front = [{"t": r["t"], "x": r["front_distance"], "speed": r["front_speed"]} for r in rec.rows]
+    out = {
+        "name": scn.scenario.name,
+        "runout_m": runout,
+        "front_x_max": float(np.nanmax([r["front_x"] for r in rec.rows])) if rec.rows else float("nan"),
+        "max_depth_m": float(rec.max_depth.max()),
+        "max_speed_ms": float(rec.max_speed.max()),
+        "volume_initial_m3": v0,
+        "volume_final_m3": vf,
+        "volume_left_domain_m3": res.volume_left_domain,
+        "volume_units": "m3" if scn.scenario.dimension == 2 else "m3 per m width",
+        "mass_balance_error": err,
+        "n_particles": int(P.n),
+        "n_steps": int(res.n_steps),
+        "n_rhs_evaluations": int(res.n_rhs),
+        "wall_s": res.wall_s,
+        "sim_time_s": res.t,
+        "stopped_at_s": res.stopped_at_s,
+        "runout_origin": list(map(float, scene.origin)),
+        "spacing_m": scene.spacing,
+        "model": {**choice, "rheology": scn.model.rheology["law"], "integrator": prepare_integrator(scn),
+                  "dimension": scn.scenario.dimension},
+        "front": front,
+    }
+    return _clean(out)
+
+
+def prepare_integrator(scn):
+    return scn.numerics.resolved(scn.scenario.dimension)["integrator"]
+
+
+def _clean(o):
+    if isinstance(o, float):
+        return None if not math.isfinite(o) else o
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.generic):
+        return _clean(o.item())
+    return o
+
+
+def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summary: dict) -> None:
+    ter = scene.terrain
+    nod = np.nan
+    wet_max = rec.max_depth > 0
+    dep = rec.last.get("depth", np.zeros(ter.z.shape))
+    io.write_geotiff(folder / "max_depth.tif", rec.max_depth, ter, description="maximum flow depth (m)")
+    io.write_geotiff(folder / "deposit_depth.tif", dep, ter, description="final deposit depth (m)")
+    io.write_geotiff(folder / "max_speed.tif", rec.max_speed, ter, description="maximum speed (m/s)")
+    io.write_geotiff(folder / "max_pore_pressure.tif", np.where(wet_max & np.isfinite(rec.max_pb), rec.max_pb, nod),
+                     ter, description="maximum basal excess pore pressure (Pa)")
+    fin = rec.last.get("basal_excess_pore_pressure", np.zeros(ter.z.shape))
+    io.write_geotiff(folder / "final_pore_pressure.tif", np.where(dep > 1e-4, fin, nod), ter,
+                     description="final basal excess pore pressure (Pa)")
+    io.write_geotiff(folder / "erosion_depth.tif", np.zeros(ter.z.shape), ter, description="erosion depth (m)")
+    with open(folder / "timeseries.csv", "w", newline="") as f:
+        cols = list(rec.rows[0].keys())
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for r in rec.rows:
+            w.writerow(r)
+    profiles = None
+    if scn.scenario.dimension == 1 and rec.profiles:
+        n = max(len(p["x"]) for p in rec.profiles)
+        T = len(rec.profiles)
+
+        def stack(k):
+            a = np.full((T, n), np.nan)
+            for i, p in enumerate(rec.profiles):
+                a[i, :len(p[k])] = p[k]
+            return a
+
+        profiles = {
+            "node_x": (("time", "node"), stack("x"), {"units": "m", "long_name": "node position"}),
+            "node_depth": (("time", "node"), stack("h"), {"units": "m", "long_name": "node depth normal to the bed"}),
+            "node_speed": (("time", "node"), stack("speed"), {"units": "m s-1", "long_name": "node speed"}),
+            "node_basal_excess_pore_pressure": (("time", "node"), stack("pb"),
+                                                {"units": "Pa", "long_name": "node basal excess pore pressure"}),
+        }
+        if rec.profiles[0].get("p_column") is not None:
+            cols = np.stack([p["p_column"] for p in rec.profiles])
+            profiles["node_pore_pressure_column"] = (("time", "node", "zeta"), cols,
+                                                     {"units": "Pa", "long_name": "excess pore pressure on the FD column"})
+    io.write_netcdf(folder / "snapshots.nc", ter, rec.frames or [{"t": 0.0, **rec.last}],
+                    scn.scenario.dimension, profiles)
+    ft = [r["t"] for r in rec.rows]
+    fx = [r["front_distance"] for r in rec.rows]
+    io.write_quicklook(folder / "quicklook.png", ter, dep, ft, fx,
+                       f"{scn.scenario.name}: deposit, runout {summary['runout_m'] or 0:.1f} m")
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
+
+
+def run(scn: Scenario, base_dir: Path | str | None, out_dir: Path | str, progress=None) -> dict:
+    """Simulate and write all products into ``out_dir`` atomically; returns the summary."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise ScenarioError(f"output folder {out_dir} exists and is not empty", field="out")
+    t0 = time.perf_counter()
+    scene, rec, res, choice = simulate_scenario(scn, base_dir, progress)
+    summary = summary_of(scn, scene, rec, res, choice)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        summary["wall_s"] = time.perf_counter() - t0
+        write_outputs(tmp, scn, scene, rec, summary)
+        if out_dir.exists():
+            out_dir.rmdir()
+        os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return summary

@@ -1,0 +1,108 @@
+"""The ``runout`` command line: run / validate a scenario; serve / worker / beat (service)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from engine.errors import NumericalInstability, RunoutError
+
+EXIT_INPUT = 2
+EXIT_NUMERICS = 3
+
+
+def _err(e: RunoutError) -> int:
+    field = f"[{e.field}] " if e.field else ""
+    print(f"error: {field}{e.message}", file=sys.stderr)
+    return EXIT_NUMERICS if isinstance(e, NumericalInstability) else EXIT_INPUT
+
+
+def cmd_validate(args) -> int:
+    from engine import api
+    from engine.config import load_scenario
+
+    try:
+        path = Path(args.scenario)
+        scn = load_scenario(path)
+        info = api.inspect(scn, path.parent)
+    except RunoutError as e:
+        return _err(e)
+    print(json.dumps({"valid": True, **info}, indent=2))
+    return 0
+
+
+def cmd_run(args) -> int:
+    from engine import api
+    from engine.config import load_scenario
+
+    path = Path(args.scenario)
+    out = Path(args.out) if args.out else Path("out") / path.stem
+    try:
+        scn = load_scenario(path)
+        if args.fidelity:
+            scn.numerics.fidelity = args.fidelity
+        if out.exists() and any(out.iterdir()):
+            if not args.overwrite:
+                raise RunoutError(f"{out} exists and is not empty (use --overwrite)", field="--out")
+            import shutil
+
+            shutil.rmtree(out)
+        info = api.inspect(scn, path.parent)
+        show = sys.stderr.isatty() and not args.quiet
+        if show:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            cols = [TextColumn("[bold]{task.description}"), BarColumn(),
+                    TextColumn("t = {task.completed:.2f} / {task.total:.2f} s"),
+                    TextColumn("{task.fields[sps]:.0f} steps/s"), TextColumn("{task.fields[np]} particles"),
+                    TimeElapsedColumn()]
+            with Progress(*cols, transient=False) as prog:
+                task = prog.add_task(scn.scenario.name, total=scn.scenario.end_time, sps=0.0,
+                                     np=info["n_particles"])
+
+                def cb(frac, t, inf):
+                    prog.update(task, completed=t, sps=inf.get("steps_per_s", 0.0), np=inf.get("particles", 0))
+
+                summary = api.run(scn, path.parent, out, progress=cb)
+                prog.update(task, completed=scn.scenario.end_time)
+        else:
+            summary = api.run(scn, path.parent, out)
+    except RunoutError as e:
+        return _err(e)
+    keys = ["runout_m", "front_x_max", "max_depth_m", "max_speed_ms", "volume_initial_m3",
+            "mass_balance_error", "n_particles", "n_steps", "wall_s", "stopped_at_s"]
+    print(json.dumps({k: summary.get(k) for k in keys} | {"model": summary["model"], "out": str(out)}, indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="runout", description="Debris-flow runout: two-phase SPH with FD pore pressure.")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a scenario and write its outputs")
+    r.add_argument("scenario")
+    r.add_argument("--out", help="output folder (default out/<scenario name>)")
+    r.add_argument("--fidelity", choices=["screening", "standard", "high"])
+    r.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+    v = sub.add_parser("validate", help="check a scenario and its rasters without running")
+    v.add_argument("scenario")
+    v.set_defaults(func=cmd_validate)
+    try:
+        from service.cli import add_subcommands
+    except ImportError:  # the service package is optional for the engine
+        add_subcommands = None
+    if add_subcommands is not None:
+        add_subcommands(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

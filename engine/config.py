@@ -1,0 +1,268 @@
+"""The scenario schema (ARCHITECTURE.md), as pydantic models.
+
+The CLI, the REST API and the tests all speak it. Keys may be added, never renamed.
+Units are SI, angles in degrees. Every field documents symbol, units, default, range.
+``load_scenario`` turns a TOML file or a dict into a validated ``Scenario`` and raises
+``ScenarioError`` naming the dotted key on any problem.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from engine.errors import ScenarioError
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+
+# --------------------------------------------------------------------------- [scenario]
+class ScenarioSection(_Strict):
+    name: str = Field("scenario", description="Name of the run (free text).")
+    end_time: float = Field(..., gt=0.0, le=1.0e5, description="End time of the simulation (s), > 0.")
+    output_interval: float = Field(1.0, gt=0.0, description="Interval between outputs (s), > 0, default 1.")
+    dimension: Literal[1, 2] = Field(2, description="1: profile along x; 2: plan (x, y).")
+
+
+# --------------------------------------------------------------------------- [terrain]
+class Segment(_Strict):
+    length: float = Field(..., gt=0.0, description="Plan length of the flume segment (m).")
+    slope_deg: float = Field(..., ge=0.0, lt=80.0, description="Slope of the segment (deg), descending toward +x.")
+    width: float = Field(1.0, gt=0.0, description="Width between the side walls (m).")
+
+
+class TerrainSection(_Strict):
+    dtm: str | None = Field(None, description="GeoTIFF of terrain elevation (m), any projected CRS; path relative to the scenario file.")
+    kind: Literal["plane", "incline_to_flat", "flume", "channel"] | None = Field(
+        None, description="Generated terrain (instead of dtm); descends toward +x, x = 0 at the top.")
+    slope_deg: float = Field(30.0, ge=0.0, lt=80.0, description="Slope of the incline (deg).")
+    length: float = Field(100.0, gt=0.0, description="Plan length of the incline (m).")
+    flat_length: float = Field(100.0, ge=0.0, description="incline_to_flat: plan length of the flat runout (m).")
+    transition_radius: float = Field(0.0, ge=0.0, description="incline_to_flat: radius of the circular transition (m); 0 = sharp kink.")
+    width: float = Field(10.0, gt=0.0, description="Plan width of the generated terrain (m); 2D only.")
+    cell: float = Field(1.0, gt=0.0, description="Cell size of the generated DTM (m).")
+    segments: list[Segment] = Field(default_factory=list, description="flume: segments top to bottom, each with side walls.")
+    side_walls: bool | None = Field(None, description="Walls along the sides of a generated terrain (default: true for flume).")
+    end_walls: bool = Field(False, description="Walls across the top (x = 0) and the bottom end of a generated terrain.")
+    margin: float = Field(0.0, ge=0.0, description="Extra flat terrain beyond the bottom end (m).")
+    crs: str = Field("EPSG:32633", description="CRS written to the outputs of a generated terrain (its x, y are taken as that CRS's coordinates).")
+    channel_depth: float = Field(5.0, ge=0.0, description="channel: depth of the V/U channel cut (m).")
+    channel_width: float = Field(20.0, gt=0.0, description="channel: width of the channel (m).")
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.dtm is None) == (self.kind is None):
+            raise ValueError("give exactly one of terrain.dtm (a GeoTIFF) or terrain.kind (generated)")
+        if self.kind == "flume" and not self.segments:
+            raise ValueError("terrain.segments: a flume needs at least one segment")
+        return self
+
+
+# --------------------------------------------------------------------------- [release]
+class Box(_Strict):
+    x: tuple[float, float] = Field(..., description="[x_min, x_max] of the box (m).")
+    y: tuple[float, float] = Field((-1.0e9, 1.0e9), description="[y_min, y_max] of the box (m); ignored in 1D.")
+    thickness: float = Field(1.0, description="Thickness normal to the bed (m), > 0 (release); depth of bed (erodible).")
+
+    @field_validator("x", "y")
+    @classmethod
+    def _ordered(cls, v):
+        if not v[1] > v[0]:
+            raise ValueError("must be [min, max] with max > min")
+        return v
+
+
+class ReleaseSection(_Strict):
+    raster: str | None = Field(None, description="GeoTIFF of release thickness normal to the bed (m); any grid, resampled to the DTM.")
+    polygon: str | None = Field(None, description="GeoJSON of release polygons (with `thickness`, or a per-feature property `thickness`).")
+    thickness: float | None = Field(None, description="Thickness (m, normal to the bed) for a polygon release.")
+    box: Box | None = Field(None, description="A rectangular release {x=[..], y=[..], thickness}.")
+    solid_fraction: float = Field(0.6, gt=0.0, le=1.0, description="1 - n: volumetric solid fraction (-), 0 < c <= 1.")
+    p_rel: float = Field(0.0, ge=0.0, le=1.5, description="Initial excess basal pore pressure / (rho' g h) (-); 1 = liquefied.")
+    fluid_depth: float = Field(0.0, ge=0.0, description="Extra free water depth over the release (m); two-phase runs.")
+
+    @model_validator(mode="after")
+    def _one(self):
+        n = sum(v is not None for v in (self.raster, self.polygon, self.box))
+        if n != 1:
+            raise ValueError("give exactly one of release.raster, release.polygon or release.box")
+        if self.box is not None and not self.box.thickness > 0:
+            raise ValueError("release.box.thickness must be > 0")
+        if self.thickness is not None and not self.thickness > 0:
+            raise ValueError("release.thickness must be > 0")
+        return self
+
+
+# --------------------------------------------------------------------------- [zones]
+class Wall(_Strict):
+    start: tuple[float, float] = Field(..., alias="from", description="Start point of the wall segment (m).")
+    end: tuple[float, float] = Field(..., alias="to", description="End point of the wall segment (m).")
+
+
+class ZonesSection(_Strict):
+    permeable: str | list[Box] | None = Field(None, description="Where the base drains: a raster (non-zero = permeable) or boxes.")
+    erodible_depth: str | list[Box] | None = Field(None, description="Erodible bed depth (m): a raster or boxes (thickness = depth).")
+    walls: list[Wall] = Field(default_factory=list, description="Straight wall segments (1D: from[0] is the wall's x).")
+
+
+# --------------------------------------------------------------------------- [material]
+class MaterialSection(_Strict):
+    rho_s: float = Field(2650.0, gt=0.0, description="rho_s: grain density (kg/m3).")
+    rho_w: float = Field(1000.0, ge=0.0, description="rho_w: pore fluid density (kg/m3).")
+    saturated: bool | None = Field(None, description="Pores filled with fluid (grain contacts carry rho' = rho - rho_w); default: solid_fraction < 1.")
+    g: float = Field(9.81, gt=0.0, description="g: gravity (m/s2).")
+
+    @model_validator(mode="after")
+    def _dens(self):
+        if self.rho_w > 0 and not self.rho_s > self.rho_w:
+            raise ValueError("material.rho_s must be greater than material.rho_w")
+        return self
+
+
+# --------------------------------------------------------------------------- [model]
+class PorePressureSection(_Strict):
+    model: Literal["none", "cosine", "fd", "auto"] = Field("auto", description="none | cosine (eq. 4.63) | fd (eq. 4.53) | auto.")
+    k_v: float | None = Field(None, gt=0.0, description="k_v: volumetric stiffness (Pa); E_m = k_v / alpha (eq. 2.9-2.10).")
+    K: float | None = Field(None, gt=0.0, description="K: hydraulic conductivity (m/s); default from the drag law (Anderson-Jackson V_T).")
+    c_v: float | None = Field(None, ge=0.0, description="c_v: consolidation coefficient (m2/s) given directly.")
+    nu: float = Field(0.5, ge=0.0, lt=1.0, description="Poisson ratio; alpha = (1+nu)/(3(1-nu)), 1 for nu = 0.5.")
+    nz: int = Field(20, ge=3, le=400, description="FD points through the depth (SPH-FD), >= 3.")
+    scheme: Literal["ftcs", "theta", "cn", "auto"] = Field("auto", description="FD time scheme; auto = FTCS within its bound, else theta.")
+    theta: float = Field(0.5, ge=0.5, le=1.0, description="theta of the theta scheme (0.5 = Crank-Nicolson).")
+
+
+class ModelSection(_Strict):
+    phases: Literal[1, 2, "auto"] = Field("auto", description="1 (mixture), 2 (solid + fluid node sets) or auto.")
+    rheology: dict[str, Any] = Field(default_factory=lambda: {"law": "voellmy", "phi_deg": 30.0, "xi": 1000.0},
+                                     description="Basal law of the mixture / solid: {law = ..., params}.")
+    fluid_rheology: dict[str, Any] | None = Field(None, description="Basal law of the fluid phase (two-phase).")
+    interaction: dict[str, Any] | None = Field(None, description="Drag law between phases (two-phase).")
+    pore_pressure: PorePressureSection = Field(default_factory=PorePressureSection)
+    erosion: dict[str, Any] = Field(default_factory=lambda: {"law": "none"}, description="Entrainment law.")
+    curvature: bool = Field(True, description="Add the centripetal acceleration v^2/r_c to g in the basal normal stress.")
+
+    @field_validator("rheology", "fluid_rheology")
+    @classmethod
+    def _law(cls, v):
+        if v is None:
+            return v
+        from engine.rheology import LAWS
+
+        if "law" not in v:
+            raise ValueError("missing key 'law'")
+        if v["law"] not in LAWS:
+            raise ValueError(f"unknown law '{v['law']}'; known: {', '.join(sorted(LAWS))}")
+        LAWS[v["law"]].params.model_validate(v)
+        return v
+
+
+# --------------------------------------------------------------------------- [numerics]
+FIDELITY = {
+    # target particle count of the release (1D, 2D), integrator, CFL number
+    "screening": {"particles_1d": 60, "particles_2d": 800, "integrator": "heun", "cfl": 0.3},
+    "standard": {"particles_1d": 200, "particles_2d": 3000, "integrator": "heun", "cfl": 0.25},
+    "high": {"particles_1d": 600, "particles_2d": 12000, "integrator": "rk4", "cfl": 0.25},
+}
+
+
+class NumericsSection(_Strict):
+    fidelity: Literal["screening", "standard", "high"] = Field("standard", description="Preset for spacing, integrator and CFL.")
+    spacing: float | None = Field(None, gt=0.0, description="Initial particle spacing (m); default from fidelity.")
+    particles: int | None = Field(None, gt=0, description="Target particle count of the release (instead of spacing).")
+    kernel: Literal["cubic", "quartic", "gaussian"] = Field("cubic", description="SPH kernel.")
+    integrator: Literal["euler", "heun", "rk4"] | None = Field(None, description="Time integrator; default from fidelity.")
+    cfl: float | None = Field(None, gt=0.0, le=1.0, description="CFL number of eq. 4.76; default from fidelity.")
+    smoothing: Literal["constant", "monaghan", "benz"] = Field("monaghan", description="Smoothing length: constant, or variable with the depth (Monaghan eq. 4.77, default; Benz eq. 4.78-4.79).")
+    smoothing_factor: float = Field(1.3, ge=0.8, le=3.0, description="h_sm / spacing (constant) or k of eq. 4.77.")
+    smoothing_max_factor: float | None = Field(None, ge=1.0, le=100.0, description="Cap of a variable h_sm over its initial value (default 50 in 1D, 6 in 2D).")
+    stop_ke_fraction: float = Field(0.01, ge=0.0, lt=1.0, description="Stop once kinetic energy < this fraction of its peak; 0 runs to end_time.")
+    artificial_viscosity: float = Field(0.3, ge=0.0, le=5.0, description="Monaghan artificial viscosity alpha (-).")
+    height: Literal["shepard", "summation"] = Field("shepard", description="Depth by normalized (eq. 4.80) or plain summation (eq. 4.65).")
+    max_steps: int = Field(2_000_000, gt=0, description="Hard cap on time steps.")
+    threads: int | None = Field(None, gt=0, description="Numba threads (default: all cores).")
+
+    def resolved(self, dim: int) -> dict:
+        p = FIDELITY[self.fidelity]
+        return {
+            "integrator": self.integrator or p["integrator"],
+            "cfl": self.cfl or p["cfl"],
+            "particles": self.particles or p[f"particles_{dim}d"],
+        }
+
+
+class ReportSection(_Strict):
+    runout_origin: tuple[float, float] | None = Field(None, description="Origin of the runout distance (m); default: the downslope edge of the release.")
+    front_threshold: float = Field(0.01, gt=0.0, description="Depth above which a point counts as reached / deposited (m).")
+
+
+class Scenario(_Strict):
+    scenario: ScenarioSection
+    terrain: TerrainSection
+    release: ReleaseSection
+    zones: ZonesSection = Field(default_factory=ZonesSection)
+    material: MaterialSection = Field(default_factory=MaterialSection)
+    model: ModelSection = Field(default_factory=ModelSection)
+    numerics: NumericsSection = Field(default_factory=NumericsSection)
+    report: ReportSection = Field(default_factory=ReportSection)
+
+    @model_validator(mode="after")
+    def _cross(self):
+        if self.scenario.output_interval > self.scenario.end_time:
+            self.scenario.output_interval = self.scenario.end_time
+        return self
+
+
+def _loc(err: dict) -> str:
+    return ".".join(str(p) for p in err.get("loc", ()) if not str(p).startswith("function-"))
+
+
+def load_scenario(source: dict | str | Path, base_dir: Path | str | None = None) -> Scenario:
+    """Validate a scenario from a TOML path or a dict; errors name the dotted key."""
+    if isinstance(source, (str, Path)) and not isinstance(source, dict):
+        path = Path(source)
+        if not path.is_file():
+            raise ScenarioError(f"file not found or unreadable: {path}", field="scenario_file")
+        try:
+            data = tomllib.loads(path.read_text())
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+            raise ScenarioError(f"not valid TOML: {e}", field="scenario_file") from None
+    else:
+        data = source
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = _loc(err)
+        msg = err.get("msg", "invalid").removeprefix("Value error, ")
+        if err.get("type") == "extra_forbidden":
+            msg = "unknown key"
+        raise ScenarioError(msg, field=loc or "scenario") from None
+
+
+def canonical_json(scn: Scenario) -> str:
+    """Canonical JSON (sorted keys, defaults filled) used for run ids."""
+    return json.dumps(scn.model_dump(mode="json", by_alias=True), sort_keys=True, separators=(",", ":"))
+
+
+def c_v_of(scn: Scenario, K_default: float | None) -> float:
+    """Consolidation coefficient c_v = K E_m / (rho_w g), E_m = k_v / alpha (MODEL.md section 5)."""
+    pp = scn.model.pore_pressure
+    if pp.c_v is not None:
+        return pp.c_v
+    K = pp.K if pp.K is not None else K_default
+    if pp.k_v is None or K is None:
+        return 0.0
+    alpha = (1 + pp.nu) / (3 * (1 - pp.nu))
+    E_m = pp.k_v / alpha
+    rho_w = scn.material.rho_w if scn.material.rho_w > 0 else 1000.0
+    return K * E_m / (rho_w * scn.material.g)
+
+
+_ = math  # keep import for doc tools

@@ -1,0 +1,238 @@
+"""Drag between the solid and fluid phases (thesis eq. 3.170-3.176; MODEL.md section 4).
+
+Every drag law shares one signature::
+
+    C = drag(n, params) -> float   # drag coefficient, kg/m3/s
+
+* ``n``       porosity (-), 0 < n < 1 (outside it the laws raise ``ValueError``; where one
+              phase is absent there is nothing to drag: skip the call, ``relax_pair`` copes)
+* ``params``  float64 array: ``params[0] = rho_s`` (grain density, kg/m3), ``params[1] = rho_w``
+              (fluid density, kg/m3), ``params[2] = g`` (m/s2), ``params[3:]`` the law's own
+              parameters in the order of its ``Params`` model.
+
+The interaction force per unit volume is ``R = C (v_w - v_s)``; per unit area it acts on the
+solid as ``+R h`` and on the fluid as ``-R h``, so the mixture momentum is unchanged. The drag
+is stiff at low permeability (V_T of 1e-4 m/s and below): integrate it with ``relax_pair``,
+which applies it exactly over a step. Laws are looked up by name in ``DRAG_LAWS``; ``law_id``
+selects the branch of the Numba dispatcher ``drag_coeff``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numba import njit
+from pydantic import BaseModel, ConfigDict, Field
+
+from engine.rheology import params_union, parse_entry
+
+# Index of the first law-specific parameter in the params array.
+Q0 = 3
+
+
+class DragParams(BaseModel):
+    """Base of every drag law's parameter model; ``pack`` gives the float array after Q0."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    def pack(self) -> list[float]:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+@njit(cache=True)
+def _check_porosity(n):
+    if not (0.0 < n < 1.0):
+        raise ValueError("porosity n must be in (0, 1)")
+
+
+# --------------------------------------------------------------------------- darcy
+class DarcyParams(DragParams):
+    """Darcy: ``R = n^2 / k_w (v_w - v_s)``, ``k_w = K / (rho_w g)`` (eq. 3.170-3.173)."""
+
+    law: Literal["darcy"] = "darcy"
+    K: float = Field(
+        ..., gt=0.0, le=1.0,
+        description="K: hydraulic conductivity (m/s), 0 < K <= 1, no default; eq. 3.172-3.173.",
+    )
+
+    def pack(self) -> list[float]:
+        return [self.K]
+
+
+@njit(cache=True, fastmath=False)
+def drag_darcy(n, params):
+    _check_porosity(n)
+    k = params[Q0]
+    if not k > 0.0:
+        raise ValueError("darcy: K must be > 0")
+    return n * n * params[1] * params[2] / k
+
+
+# --------------------------------------------------------------------------- anderson-jackson
+class AndersonJacksonParams(DragParams):
+    """Anderson-Jackson (Pitman-Le): ``R = n (1-n) / (V_T n^m) (rho_s - rho_w) g (v_w - v_s)``
+    (eq. 3.174). Equals Darcy with ``K = equivalent_K(n, V_T, m, rho_s, rho_w)``."""
+
+    law: Literal["anderson_jackson"] = "anderson_jackson"
+    V_T: float = Field(
+        ..., gt=0.0, le=100.0,
+        description="V_T: terminal (settling) velocity (m/s), 0 < V_T <= 100, no default "
+        "(thesis cases 1e-4 to 0.75); eq. 3.174.",
+    )
+    m: float = Field(
+        1.0, ge=0.0, le=10.0,
+        description="m: porosity exponent (-), 0 <= m <= 10, default 1 (thesis dam break); eq. 3.174.",
+    )
+
+    def pack(self) -> list[float]:
+        return [self.V_T, self.m]
+
+
+@njit(cache=True, fastmath=False)
+def drag_anderson_jackson(n, params):
+    _check_porosity(n)
+    v_t = params[Q0]
+    if not v_t > 0.0:
+        raise ValueError("anderson_jackson: V_T must be > 0")
+    return n * (1.0 - n) / (v_t * n ** params[Q0 + 1]) * (params[0] - params[1]) * params[2]
+
+
+# --------------------------------------------------------------------------- kozeny-carman
+class KozenyCarmanParams(DragParams):
+    """Kozeny-Carman: Darcy with ``K = K0 n^3 / (1 - n^2)`` (eq. 3.176), i.e.
+    ``R = (1 - n^2)/n rho_w g / K0 (v_w - v_s)``. The thesis's eq. 3.175 prints
+    ``(1-n^2)/n / K0`` without ``rho_w g``: its K0 is then a permeability ``K0 / (rho_w g)``
+    (L^3 T / M, eq. 3.171-3.172); here K0 is a hydraulic conductivity (m/s) as in Darcy.
+    ``form = "classical"`` uses the textbook ``K = K0 n^3 / (1 - n)^2`` instead."""
+
+    law: Literal["kozeny_carman"] = "kozeny_carman"
+    K0: float = Field(
+        ..., gt=0.0, le=1.0,
+        description="K0: reference hydraulic conductivity (m/s), 0 < K0 <= 1, no default; eq. 3.175-3.176.",
+    )
+    form: Literal["thesis", "classical"] = Field(
+        "thesis",
+        description="form: 'thesis' K = K0 n^3/(1-n^2) (eq. 3.176) or 'classical' K = K0 n^3/(1-n)^2; default thesis.",
+    )
+
+    def pack(self) -> list[float]:
+        return [self.K0, 1.0 if self.form == "classical" else 0.0]
+
+
+@njit(cache=True, fastmath=False)
+def drag_kozeny_carman(n, params):
+    _check_porosity(n)
+    k0 = params[Q0]
+    if not k0 > 0.0:
+        raise ValueError("kozeny_carman: K0 must be > 0")
+    shape = (1.0 - n) * (1.0 - n) if params[Q0 + 1] != 0.0 else 1.0 - n * n
+    return shape / n * params[1] * params[2] / k0
+
+
+# --------------------------------------------------------------------------- registry
+@dataclass(frozen=True)
+class DragLaw:
+    """One entry of the registry."""
+
+    law_id: int
+    name: str
+    func: object
+    params: type[DragParams]
+    equation: str
+
+
+DRAG_LAWS: dict[str, DragLaw] = {
+    "darcy": DragLaw(0, "darcy", drag_darcy, DarcyParams, "3.170-3.173"),
+    "anderson_jackson": DragLaw(1, "anderson_jackson", drag_anderson_jackson,
+                                AndersonJacksonParams, "3.174"),
+    "kozeny_carman": DragLaw(2, "kozeny_carman", drag_kozeny_carman, KozenyCarmanParams,
+                             "3.175-3.176"),
+}
+
+
+@njit(cache=True)
+def drag_coeff(law_id, n, params):
+    """Dispatch by ``law_id`` (the registry's ids): the drag coefficient C (kg/m3/s)."""
+    if law_id == 0:
+        return drag_darcy(n, params)
+    elif law_id == 1:
+        return drag_anderson_jackson(n, params)
+    elif law_id == 2:
+        return drag_kozeny_carman(n, params)
+    return np.nan
+
+
+def pack_params(p: DragParams, rho_s: float, rho_w: float, g: float) -> np.ndarray:
+    """The float64 params array of the common signature."""
+    return np.array([rho_s, rho_w, g, *p.pack()], dtype=np.float64)
+
+
+def drag_params_union() -> Any:
+    """Discriminated union (on ``law``) over every drag law's Params, for the scenario schema."""
+    return params_union([law.params for law in DRAG_LAWS.values()])
+
+
+def parse_drag(d: dict, field: str) -> DragParams:
+    """Parse a drag law table (``{"law": "anderson_jackson", "V_T": 0.01}``) of ``field``."""
+    return parse_entry(DRAG_LAWS, d, field, "drag law")  # type: ignore[return-value]
+
+
+@njit(cache=True)
+def equivalent_K(n, V_T, m, rho_s, rho_w):
+    """Hydraulic conductivity (m/s) for which Darcy equals Anderson-Jackson (MODEL.md section 5):
+    ``K = n^(m+1) V_T rho_w / ((1-n)(rho_s - rho_w))``."""
+    _check_porosity(n)
+    if not V_T > 0.0:
+        raise ValueError("V_T must be > 0")
+    if not rho_s > rho_w:
+        raise ValueError("rho_s must be greater than rho_w")
+    return n ** (m + 1.0) * V_T * rho_w / ((1.0 - n) * (rho_s - rho_w))
+
+
+# --------------------------------------------------------------------------- stiff-safe update
+@njit(cache=True)
+def relax_rate(m_s, m_w, C_vol, h=1.0):
+    """``1/tau = C h (1/m_s + 1/m_w)`` (1/s), the decay rate of ``v_w - v_s`` under the drag.
+
+    With masses per unit area ``m_s = (1-n) rho_s h``, ``m_w = n rho_w h`` this is
+    ``C (1/((1-n) rho_s) + 1/(n rho_w))``; with the default ``h = 1`` pass the partial
+    densities ``(1-n) rho_s`` and ``n rho_w`` (per unit volume) instead."""
+    return C_vol * h * (1.0 / m_s + 1.0 / m_w)
+
+
+@njit(cache=True)
+def relax_pair(v_s, v_w, m_s, m_w, C_vol, dt, h=1.0):
+    """Apply the drag exactly over ``dt`` to one velocity component of a solid-fluid pair.
+
+    ``m_s dv_s/dt = C h (v_w - v_s) = -m_w dv_w/dt``: the relative velocity decays as
+    ``exp(-dt/tau)`` (``relax_rate``) and ``m_s v_s + m_w v_w`` is conserved, for any dt and any
+    stiffness (unconditionally stable; the relative velocity never changes sign). ``m_s, m_w``
+    are masses per unit area (kg/m2) with ``h`` the mixture depth (m), or partial densities
+    (kg/m3) with the default ``h = 1``. A massless phase takes the other's velocity.
+    Returns ``(v_s, v_w)`` after the step."""
+    if m_s <= 0.0 and m_w <= 0.0:
+        return v_s, v_w
+    if m_s <= 0.0:
+        return v_w, v_w
+    if m_w <= 0.0:
+        return v_s, v_s
+    mass = m_s + m_w
+    decay = math.exp(-dt * relax_rate(m_s, m_w, C_vol, h))
+    v_mix = (m_s * v_s + m_w * v_w) / mass
+    w = (v_w - v_s) * decay
+    return v_mix - (m_w / mass) * w, v_mix + (m_s / mass) * w
+
+
+@njit(cache=True)
+def relax_pair_2d(v_s, v_w, m_s, m_w, C_vol, dt, h=1.0):
+    """``relax_pair`` for velocity vectors (arrays of shape (2,), or any length), in place:
+    ``v_s`` and ``v_w`` are overwritten with their values after the step."""
+    if m_s <= 0.0 and m_w <= 0.0:
+        return
+    for k in range(v_s.shape[0]):
+        a, b = relax_pair(v_s[k], v_w[k], m_s, m_w, C_vol, dt, h)
+        v_s[k] = a
+        v_w[k] = b

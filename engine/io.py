@@ -1,0 +1,253 @@
+"""GeoTIFF / GeoJSON / NetCDF / PNG in and out (the only engine module using rasterio/xarray).
+
+Rasters are handed to the numerics south-up (row 0 = smallest y); files are north-up.
+Output GeoTIFFs are Cloud Optimized (COG driver: tiled, DEFLATE-compressed, overviews)
+on the DTM's CRS and grid with a nodata value.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from engine.errors import InputRasterError
+from engine.terrain import Terrain
+
+NODATA = -9999.0
+
+
+def _open(path: Path, field: str):
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    if not Path(path).is_file():
+        raise InputRasterError(f"file not found: {path}", field=field)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return rasterio.open(path)
+    except RasterioIOError as e:
+        raise InputRasterError(f"not a readable raster ({e})", field=field) from None
+
+
+def read_dtm(path: Path, field: str = "terrain.dtm") -> Terrain:
+    """A DTM GeoTIFF as a ``Terrain``; requires a projected CRS and a north-up grid."""
+    with _open(path, field) as ds:
+        if ds.crs is None:
+            raise InputRasterError("the DTM has no CRS; a projected CRS is required", field=field)
+        if not ds.crs.is_projected:
+            raise InputRasterError(f"the DTM's CRS ({ds.crs}) is not projected; reproject it to metres", field=field)
+        tr = ds.transform
+        if tr.b != 0 or tr.d != 0:
+            raise InputRasterError("rotated rasters are not supported", field=field)
+        if ds.width < 2 or ds.height < 1:
+            raise InputRasterError("the DTM needs at least 2 columns", field=field)
+        try:
+            z = ds.read(1, masked=True).astype(np.float64)
+        except Exception as e:  # noqa: BLE001 - GDAL read errors of corrupt files
+            raise InputRasterError(f"cannot read the DTM's pixels ({e})", field=field) from None
+        crs = ds.crs.to_string()
+    dx = abs(tr.a)
+    dy = abs(tr.e)
+    mask = np.ma.getmaskarray(z) | ~np.isfinite(z.filled(np.nan))
+    zz = z.filled(np.nan)
+    if mask.all():
+        raise InputRasterError("the DTM has no valid cells", field=field)
+    if mask.any():
+        zz = _fill_nearest(zz, mask)
+    if tr.e < 0:  # north-up file -> south-up array
+        zz = zz[::-1].copy()
+        mask = mask[::-1].copy()
+        y0 = tr.f + tr.e * (z.shape[0] - 0.5)
+    else:
+        y0 = tr.f + tr.e * 0.5
+    x0 = tr.c + tr.a * 0.5 if tr.a > 0 else tr.c + tr.a * (z.shape[1] - 0.5)
+    if tr.a < 0:
+        zz = zz[:, ::-1].copy()
+        mask = mask[:, ::-1].copy()
+    ter = Terrain(zz, x0, y0, dx, dy, crs)
+    ter.nodata_mask = mask
+    return ter
+
+
+def _fill_nearest(z, mask):
+    from scipy import ndimage
+
+    idx = ndimage.distance_transform_edt(mask, return_distances=False, return_indices=True)
+    return z[tuple(idx)]
+
+
+def transform_of(ter: Terrain):
+    from affine import Affine
+
+    ny, nx = ter.z.shape
+    top = ter.y0 + (ny - 0.5) * ter.dy
+    return Affine(ter.dx, 0.0, ter.x0 - 0.5 * ter.dx, 0.0, -ter.dy, top)
+
+
+def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "bilinear") -> np.ndarray:
+    """A raster (any CRS and grid) reprojected onto the terrain grid, south-up; nodata -> 0."""
+    from rasterio.crs import CRS
+    from rasterio.warp import Resampling, reproject
+
+    with _open(path, field) as ds:
+        if ds.crs is None:
+            raise InputRasterError("the raster has no CRS", field=field)
+        try:
+            src = ds.read(1, masked=True).astype(np.float64)
+        except Exception as e:  # noqa: BLE001
+            raise InputRasterError(f"cannot read the raster's pixels ({e})", field=field) from None
+        src_tr, src_crs = ds.transform, ds.crs
+    src_f = src.filled(np.nan)
+    ny, nx = ter.z.shape
+    dst = np.full((ny, nx), np.nan)
+    reproject(src_f, dst, src_transform=src_tr, src_crs=src_crs, dst_transform=transform_of(ter),
+              dst_crs=CRS.from_user_input(ter.crs), resampling=getattr(Resampling, resampling),
+              src_nodata=np.nan, dst_nodata=np.nan)
+    dst = np.nan_to_num(dst, nan=0.0)
+    return dst[::-1].copy()
+
+
+def read_polygons_to_grid(path: Path, ter: Terrain, thickness: float | None, field: str) -> np.ndarray:
+    """GeoJSON polygons rasterized on the terrain grid (value: thickness), south-up.
+
+    The GeoJSON CRS is WGS 84 (RFC 7946) unless a legacy ``crs`` member names another.
+    A feature property ``thickness`` overrides the scenario's ``release.thickness``.
+    """
+    from rasterio.crs import CRS
+    from rasterio.features import rasterize
+    from rasterio.warp import transform_geom
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputRasterError(f"file not found: {p}", field=field)
+    try:
+        gj = json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise InputRasterError(f"not valid GeoJSON ({e})", field=field) from None
+    src_crs = "EPSG:4326"
+    if isinstance(gj.get("crs"), dict):
+        src_crs = gj["crs"].get("properties", {}).get("name", src_crs)
+    feats = gj.get("features") if gj.get("type") == "FeatureCollection" else [gj]
+    shapes = []
+    for k, f in enumerate(feats or []):
+        geom = f.get("geometry") if f.get("type") == "Feature" else f
+        if not geom or geom.get("type") not in ("Polygon", "MultiPolygon"):
+            raise InputRasterError(f"feature {k} is not a polygon", field=field)
+        th = (f.get("properties") or {}).get("thickness", thickness)
+        if th is None or not float(th) > 0:
+            raise InputRasterError(f"feature {k}: thickness missing or not > 0", field="release.thickness")
+        g = transform_geom(CRS.from_user_input(src_crs), CRS.from_user_input(ter.crs), geom)
+        shapes.append((g, float(th)))
+    if not shapes:
+        raise InputRasterError("no polygons", field=field)
+    ny, nx = ter.z.shape
+    out = rasterize(shapes, out_shape=(ny, nx), transform=transform_of(ter), fill=0.0, dtype="float64")
+    return out[::-1].copy()
+
+
+def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NODATA,
+                  description: str = "") -> None:
+    """A COG of ``grid`` (south-up, NaN = nodata) on the terrain's CRS and grid."""
+    import rasterio
+    from rasterio.io import MemoryFile
+    from rasterio.shutil import copy as rio_copy
+
+    arr = np.where(np.isfinite(grid), grid, nodata)[::-1].astype(np.float32)
+    ny, nx = arr.shape
+    profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float32",
+                   crs=ter.crs, transform=transform_of(ter), nodata=nodata)
+    with MemoryFile() as mem:
+        with mem.open(**profile) as ds:
+            ds.write(arr, 1)
+            if description:
+                ds.set_band_description(1, description)
+        with mem.open() as src:
+            rio_copy(src, str(path), driver="COG", compress="DEFLATE", blocksize=256,
+                     overview_resampling="average")
+    _ = rasterio
+
+
+def write_terrain_tif(path: Path, z: np.ndarray, ter: Terrain) -> None:
+    write_geotiff(path, z, ter, description="elevation (m)")
+
+
+def write_netcdf(path: Path, ter: Terrain, frames: list[dict], dim: int, profiles: dict | None = None) -> None:
+    """CF-style NetCDF of the gridded snapshots (depth, speed, basal pore pressure...)."""
+    import xarray as xr
+
+    xs, ys = ter.cell_centres()
+    t = np.array([f["t"] for f in frames])
+    data_vars = {}
+    names = {
+        "depth": ("flow depth normal to the bed", "m"),
+        "speed": ("depth-averaged speed", "m s-1"),
+        "basal_excess_pore_pressure": ("basal excess pore pressure", "Pa"),
+        "p_rel": ("relative basal excess pore pressure", "1"),
+    }
+    for k, (long, unit) in names.items():
+        if k in frames[0]:
+            stack = np.stack([f[k] for f in frames]).astype(np.float32)
+            data_vars[k] = (("time", "y", "x"), stack, {"long_name": long, "units": unit})
+    for k in sorted(frames[0]):
+        if k.endswith("_depth") and k not in data_vars and k not in names:
+            stack = np.stack([f[k] for f in frames]).astype(np.float32)
+            data_vars[k] = (("time", "y", "x"), stack, {"long_name": k.replace("_", " "), "units": "m"})
+    coords = {
+        "time": ("time", t, {"units": "s", "long_name": "simulated time", "standard_name": "time"}),
+        "x": ("x", xs, {"units": "m", "standard_name": "projection_x_coordinate"}),
+        "y": ("y", ys, {"units": "m", "standard_name": "projection_y_coordinate"}),
+    }
+    ds = xr.Dataset(data_vars, coords=coords,
+                    attrs={"Conventions": "CF-1.8", "title": "runout snapshots", "crs": ter.crs or "",
+                           "dimension": dim})
+    if profiles:
+        for k, (dims, arr, attrs) in profiles.items():
+            ds[k] = (dims, arr, attrs)
+    ds.to_netcdf(path, engine="h5netcdf")
+
+
+def write_quicklook(path: Path, ter: Terrain, deposit: np.ndarray, front_t, front_x, title: str,
+                    extra_fronts: dict | None = None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x0, x1, y0, y1 = ter.extent()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.6, 1]})
+    if ter.z.shape[0] > 1:
+        zx = np.gradient(ter.z, ter.dx, axis=1)
+        zy = np.gradient(ter.z, ter.dy, axis=0)
+        az, alt = math.radians(315), math.radians(45)
+        slope = np.arctan(np.hypot(zx, zy))
+        aspect = np.arctan2(-zx, zy)
+        shade = np.sin(alt) * np.cos(slope) + np.cos(alt) * np.sin(slope) * np.cos(az - aspect)
+        ax1.imshow(shade, origin="lower", extent=(x0, x1, y0, y1), cmap="gray", vmin=0, vmax=1)
+        dep = np.where(deposit > 0.005, deposit, np.nan)
+        im = ax1.imshow(dep, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", alpha=0.85)
+        fig.colorbar(im, ax=ax1, label="deposit depth (m)", shrink=0.8)
+        ax1.set_xlabel("x (m)")
+        ax1.set_ylabel("y (m)")
+    else:
+        xs, _ = ter.cell_centres()
+        ax1.fill_between(xs, ter.z[0], ter.z[0] + deposit[0], color="tab:brown", label="deposit")
+        ax1.plot(xs, ter.z[0], "k-", lw=1, label="terrain")
+        ax1.set_xlabel("x (m)")
+        ax1.set_ylabel("elevation (m)")
+        ax1.legend()
+    ax1.set_title(title)
+    ax2.plot(front_t, front_x, "-", label="front")
+    for k, (tt, xx) in (extra_fronts or {}).items():
+        ax2.plot(tt, xx, "--", label=k)
+    ax2.set_xlabel("t (s)")
+    ax2.set_ylabel("front position (m)")
+    ax2.grid(alpha=0.3)
+    ax2.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,84 @@
+"""SPH kernels and their radial derivatives, normalized in 1D and 2D (thesis 4.2, eq. 4.14).
+
+``kernel_id``: 0 cubic spline (support 2 h), 1 quartic spline (support 2 h, eq. 4.14),
+2 Gaussian cut at 3 h (renormalized over its truncated support).
+All functions take ``q = r / h``, ``h`` and ``dim`` and return W (1/m^dim) or dW/dr.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+KERNELS = {"cubic": 0, "quartic": 1, "gaussian": 2}
+SUPPORT = {0: 2.0, 1: 2.0, 2: 3.0}
+
+# Gaussian truncated at q = 3: normalizations of the truncated integral.
+_ERF3 = math.erf(3.0)
+_G2 = 1.0 - math.exp(-9.0)
+
+
+@njit(cache=True, inline="always")
+def support(kernel_id):
+    return 3.0 if kernel_id == 2 else 2.0
+
+
+@njit(cache=True, inline="always")
+def norm(kernel_id, h, dim):
+    if kernel_id == 0:
+        return 2.0 / (3.0 * h) if dim == 1 else 10.0 / (7.0 * math.pi * h * h)
+    elif kernel_id == 1:
+        return 1.0 / h if dim == 1 else 15.0 / (7.0 * math.pi * h * h)
+    else:
+        return 1.0 / (math.sqrt(math.pi) * h * _ERF3) if dim == 1 else 1.0 / (math.pi * h * h * _G2)
+
+
+@njit(cache=True, inline="always")
+def w_q(kernel_id, q):
+    """Unnormalized shape f(q)."""
+    if kernel_id == 0:
+        if q < 1.0:
+            return 1.0 - 1.5 * q * q + 0.75 * q * q * q
+        elif q < 2.0:
+            t = 2.0 - q
+            return 0.25 * t * t * t
+        return 0.0
+    elif kernel_id == 1:
+        if q < 2.0:
+            return 2.0 / 3.0 - 9.0 / 8.0 * q * q + 19.0 / 24.0 * q ** 3 - 5.0 / 32.0 * q ** 4
+        return 0.0
+    else:
+        if q < 3.0:
+            return math.exp(-q * q)
+        return 0.0
+
+
+@njit(cache=True, inline="always")
+def dw_q(kernel_id, q):
+    """d f / d q."""
+    if kernel_id == 0:
+        if q < 1.0:
+            return -3.0 * q + 2.25 * q * q
+        elif q < 2.0:
+            t = 2.0 - q
+            return -0.75 * t * t
+        return 0.0
+    elif kernel_id == 1:
+        if q < 2.0:
+            return -9.0 / 4.0 * q + 19.0 / 8.0 * q * q - 5.0 / 8.0 * q ** 3
+        return 0.0
+    else:
+        if q < 3.0:
+            return -2.0 * q * math.exp(-q * q)
+        return 0.0
+
+
+@njit(cache=True, inline="always")
+def W(kernel_id, r, h, dim):
+    return norm(kernel_id, h, dim) * w_q(kernel_id, r / h)
+
+
+@njit(cache=True, inline="always")
+def dWdr(kernel_id, r, h, dim):
+    return norm(kernel_id, h, dim) * dw_q(kernel_id, r / h) / h

@@ -1,0 +1,182 @@
+"""Particles -> grids, time series, front tracking and the summary (no file I/O here).
+
+Grids are SPH interpolations at the DTM cell centres: depth ``H(x) = sum_j M_j W`` (then
+normal ``h = H cos(theta)``), speed and pore pressure as kernel-weighted averages
+``sum_j M_j W q_j / sum_j M_j W``. Maxima are taken over output times.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from engine import neighbours, sph
+from engine.kernels import SUPPORT
+from engine.terrain import Terrain
+
+
+class Recorder:
+    """Accumulates what the output files need, from the solver's ``on_output`` snapshots."""
+
+    def __init__(self, ter: Terrain, dim: int, kernel_id: int, origin, threshold: float,
+                 rho_b: float, generated: bool, keep_frames: bool = True):
+        self.ter = ter
+        self.dim = dim
+        self.kernel_id = kernel_id
+        self.origin = np.array(origin, dtype=np.float64)
+        self.threshold = threshold
+        self.rho_b = rho_b
+        self.generated = generated
+        self.keep_frames = keep_frames
+        shape = ter.z.shape
+        self.max_depth = np.zeros(shape)
+        self.max_speed = np.zeros(shape)
+        self.max_pb = np.full(shape, -np.inf)
+        self.last: dict = {}
+        self.frames: list[dict] = []
+        self.rows: list[dict] = []
+        self.profiles: list[dict] = []
+        self.cos_grid = 1.0 / np.sqrt(1.0 + ter.derivs[1] ** 2 + ter.derivs[2] ** 2)
+        self.last_snap: dict | None = None
+
+    # ------------------------------------------------------------------ gridding
+    def grid(self, snap: dict) -> dict:
+        act = snap["active"] & (snap["H"] > 0)
+        ter = self.ter
+        ny, nx = ter.z.shape
+        out = {k: np.zeros((ny, nx)) for k in ("depth", "speed", "basal_excess_pore_pressure", "p_rel")}
+        if not act.any():
+            return out
+        x = snap["x"][act]
+        hsm = snap["hsm"][act]
+        sup = SUPPORT[self.kernel_id]
+        rad = sup * float(hsm.max())
+        xs, ys = ter.cell_centres()
+        ix0 = max(0, int(math.floor((x[:, 0].min() - rad - ter.x0) / ter.dx)))
+        ix1 = min(nx - 1, int(math.ceil((x[:, 0].max() + rad - ter.x0) / ter.dx)))
+        if ny > 1:
+            iy0 = max(0, int(math.floor((x[:, 1].min() - rad - ter.y0) / ter.dy)))
+            iy1 = min(ny - 1, int(math.ceil((x[:, 1].max() + rad - ter.y0) / ter.dy)))
+        else:
+            iy0 = iy1 = 0
+        if ix1 < ix0 or iy1 < iy0:
+            return out
+        QX, QY = np.meshgrid(xs[ix0:ix1 + 1], ys[iy0:iy1 + 1] if ny > 1 else np.zeros(1))
+        q = np.column_stack([QX.ravel(), QY.ravel() if ny > 1 else np.zeros(QX.size)])
+        cl = neighbours.build(x, rad)
+        vals = np.column_stack([snap["speed"][act], snap["pb"][act], snap["p_rel"][act]])
+        s = np.empty((q.shape[0], 3))
+        w = np.empty(q.shape[0])
+        # the cell list covers the particles; query points outside its cells see no one
+        qx = q.copy()
+        sph.interpolate(qx, q.shape[0], x, snap["M"][act], hsm, vals, self.kernel_id, self.dim,
+                        *cl.unpack(), s, w)
+        H = w  # sum_j M_j W  (vertical depth)
+        shp = QX.shape
+        sl = (slice(iy0, iy1 + 1), slice(ix0, ix1 + 1))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            avg = np.where(w[:, None] > 0, s / w[:, None], 0.0)
+        out["depth"][sl] = H.reshape(shp) * self.cos_grid[sl]
+        out["speed"][sl] = avg[:, 0].reshape(shp)
+        out["basal_excess_pore_pressure"][sl] = avg[:, 1].reshape(shp)
+        out["p_rel"][sl] = avg[:, 2].reshape(shp)
+        # tidy: no speed / pressure where there is (almost) no flow
+        dry = out["depth"] < 1e-4
+        for k in ("speed", "basal_excess_pore_pressure", "p_rel"):
+            out[k][dry] = 0.0
+        return out
+
+    # ------------------------------------------------------------------ per output time
+    def front_distance(self, x: np.ndarray) -> np.ndarray:
+        if self.generated or self.dim == 1:
+            return x[:, 0] - self.origin[0]
+        return np.hypot(x[:, 0] - self.origin[0], x[:, 1] - self.origin[1])
+
+    def __call__(self, snap: dict) -> None:
+        act = snap["active"]
+        h = snap["h"]
+        snap["p_rel"] = np.where(h > 1e-9, snap["pb_over_gh"] / self.rho_b, 0.0) if self.rho_b > 0 \
+            else np.zeros_like(h)
+        g = self.grid(snap)
+        self.max_depth = np.maximum(self.max_depth, g["depth"])
+        self.max_speed = np.maximum(self.max_speed, g["speed"])
+        wet = g["depth"] > 1e-4
+        self.max_pb = np.where(wet, np.maximum(self.max_pb, g["basal_excess_pore_pressure"]), self.max_pb)
+        self.last = g
+        self.last_snap = snap
+        if self.keep_frames:
+            self.frames.append({"t": snap["t"], **{k: v.astype(np.float32) for k, v in g.items()}})
+        fx, fd = self.reach(g["depth"])
+        t = snap["t"]
+        if self.rows and math.isfinite(fd) and math.isfinite(self.rows[-1]["front_distance"]) \
+                and t > self.rows[-1]["t"]:
+            fs = (fd - self.rows[-1]["front_distance"]) / (t - self.rows[-1]["t"])
+        else:
+            fs = 0.0
+        M = snap["M"]
+        sp = snap["speed"]
+        vol = float(M[act].sum())
+        moving = act & (sp > 0.01)
+        self.rows.append({
+            "t": t,
+            "front_x": fx,
+            "front_distance": fd,
+            "front_speed": fs,
+            "mean_speed": float((M[act] * sp[act]).sum() / vol) if vol > 0 else 0.0,
+            "max_speed": float(sp[act].max()) if act.any() else 0.0,
+            "volume_m3": vol,
+            "volume_moving_m3": float(M[moving].sum()),
+            "max_basal_excess_pa": float(snap["pb"][act].max()) if act.any() else 0.0,
+            "mean_p_rel": float((M[act] * snap["p_rel"][act]).sum() / vol) if vol > 0 else 0.0,
+            "kinetic_energy_j": snap["ke"],
+        })
+        if self.dim == 1:
+            self.profiles.append({"t": t, "x": snap["x"][:, 0].copy(), "h": h.copy(),
+                                  "speed": sp.copy(), "pb": snap["pb"].copy(),
+                                  "p_column": snap.get("p_column")})
+
+    # ------------------------------------------------------------------ end of run
+    def reach(self, depth: np.ndarray) -> tuple[float, float]:
+        """(largest x, largest distance from the origin) of the cells with depth >= threshold.
+
+        In 1D the crossing of the threshold is located between cells by linear interpolation.
+        """
+        ter = self.ter
+        xs, ys = ter.cell_centres()
+        wet = depth >= self.threshold
+        if not wet.any():
+            return float("nan"), float("nan")
+        if self.dim == 1:
+            d = depth[0]
+            k = int(np.nonzero(d >= self.threshold)[0].max())
+            x = xs[k]
+            if k + 1 < d.size and d[k] > d[k + 1]:
+                x += ter.dx * (d[k] - self.threshold) / (d[k] - d[k + 1])
+            return float(x), float(x - self.origin[0])
+        iy, ix = np.nonzero(wet)
+        X = xs[ix]
+        Y = ys[iy]
+        if self.generated:
+            dist = X - self.origin[0]
+        else:
+            dist = np.hypot(X - self.origin[0], Y - self.origin[1])
+        return float(X.max()), float(dist.max())
+
+    def runout(self) -> tuple[float, float]:
+        """Runout (straight-line distance from the origin to the farthest deposited cell), front x."""
+        dep = self.last["depth"]
+        if self.dim == 1:
+            fx, fd = self.reach(dep)
+            return (max(fd, 0.0) if math.isfinite(fd) else 0.0), fx
+        wet = dep >= self.threshold
+        if not wet.any():
+            return 0.0, float("nan")
+        xs, ys = self.ter.cell_centres()
+        iy, ix = np.nonzero(wet)
+        X = xs[ix]
+        Y = ys[iy]
+        d = np.hypot(X - self.origin[0], Y - self.origin[1])
+        if self.generated:
+            d = np.where(X >= self.origin[0], d, 0.0)
+        return float(d.max()), float(X.max())

@@ -1,0 +1,190 @@
+"""The scene of a run: terrain, released nodes, zones and walls, validated.
+
+Builds, from a validated ``Scenario``, everything the solver needs, and raises
+``ScenarioError`` / ``InputRasterError`` naming the field on inconsistent input (a
+release outside the DTM or over nodata, a spacing larger than the release, ...).
+Release thickness is given normal to the bed; the nodes carry the vertical depth
+``H = h / cos(theta)`` and the volume ``M = spacing^dim H``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from engine import io
+from engine.config import Box, Scenario
+from engine.errors import InputRasterError, ScenarioError
+from engine.terrain import Terrain, generate
+
+
+@dataclass
+class Scene:
+    terrain: Terrain
+    x: np.ndarray  # (N, 2) node positions
+    h0: np.ndarray  # (N,) normal release thickness at the nodes
+    H0: np.ndarray  # (N,) vertical depth
+    M: np.ndarray  # (N,) volumes
+    spacing: float
+    walls: np.ndarray  # (nw, 4)
+    drained: np.ndarray | None  # (ny, nx) int8 permeable zone
+    erodible: np.ndarray | None  # (ny, nx) erodible depth (m)
+    origin: tuple[float, float]
+    release_grid: np.ndarray  # (ny, nx) release thickness on the grid (normal, m)
+    notes: list = field(default_factory=list)
+
+    @property
+    def n(self):
+        return self.x.shape[0]
+
+
+def _path(base: Path | None, p: str) -> Path:
+    q = Path(p)
+    return q if q.is_absolute() or base is None else Path(base) / q
+
+
+def load_terrain(scn: Scenario, base: Path | None) -> Terrain:
+    t = scn.terrain
+    dim = scn.scenario.dimension
+    if t.dtm is not None:
+        ter = io.read_dtm(_path(base, t.dtm))
+        if dim == 1:
+            # a profile: the row through the middle of the DTM
+            ny = ter.z.shape[0]
+            j = ny // 2
+            ter = Terrain(ter.z[j:j + 1].copy(), ter.x0, ter.y0 + j * ter.dy, ter.dx, ter.dy, ter.crs)
+        return ter
+    return generate(t, dim)
+
+
+def _boxes_grid(boxes: list[Box], ter: Terrain, dim: int) -> np.ndarray:
+    xs, ys = ter.cell_centres()
+    X, Y = np.meshgrid(xs, ys)
+    g = np.zeros(ter.z.shape)
+    for b in boxes:
+        m = (X >= b.x[0]) & (X <= b.x[1])
+        if dim == 2:
+            m &= (Y >= b.y[0]) & (Y <= b.y[1])
+        g[m] = b.thickness
+    return g
+
+
+def _zone(value, ter: Terrain, base, field: str, dim: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        g = io.read_to_grid(_path(base, value), ter, field, resampling="nearest")
+    else:
+        g = _boxes_grid(value, ter, dim)
+        x0, x1, y0, y1 = ter.extent()
+        for k, b in enumerate(value):
+            if b.x[1] < x0 or b.x[0] > x1 or (dim == 2 and (b.y[1] < y0 or b.y[0] > y1)):
+                raise ScenarioError("zone lies outside the DTM", field=f"{field}.{k}")
+    return g
+
+
+def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False) -> Scene:
+    base = Path(base) if base is not None else None
+    dim = scn.scenario.dimension
+    ter = load_terrain(scn, base)
+    r = scn.release
+    # --- release thickness
+    if r.box is not None:
+        b = r.box
+        x0, x1, y0, y1 = ter.extent()
+        if b.x[0] < x0 - 1e-9 or b.x[1] > x1 + 1e-9 or (dim == 2 and (b.y[0] < y0 - 1e-9 or b.y[1] > y1 + 1e-9)):
+            if b.x[1] <= x0 or b.x[0] >= x1 or (dim == 2 and (b.y[1] <= y0 or b.y[0] >= y1)):
+                raise ScenarioError("the release box lies outside the DTM", field="release.box")
+            raise ScenarioError("the release box extends beyond the DTM", field="release.box")
+        rel_grid = _boxes_grid([b], ter, dim)
+    elif r.raster is not None:
+        rel_grid = io.read_to_grid(_path(base, r.raster), ter, "release.raster")
+        if (rel_grid < 0).any():
+            raise InputRasterError("negative release thickness", field="release.raster")
+    else:
+        rel_grid = io.read_polygons_to_grid(_path(base, r.polygon), ter, r.thickness, "release.polygon")
+    if r.box is None and not (rel_grid > 0).any():
+        raise InputRasterError("the release lies outside the DTM (no cell with thickness > 0)",
+                               field="release.raster" if r.raster else "release.polygon")
+    if ter.nodata_mask is not None and (ter.nodata_mask & (rel_grid > 0)).any():
+        raise InputRasterError("the DTM has nodata under the release", field="terrain.dtm")
+    # --- node lattice
+    nres = scn.numerics.resolved(dim)
+    if r.box is not None:
+        bx = r.box.x
+        by = r.box.y if dim == 2 else (0.0, 0.0)
+        if dim == 2:
+            _, _, ty0, ty1 = ter.extent()
+            by = (max(by[0], ty0), min(by[1], ty1))
+        ext_x = bx[1] - bx[0]
+        ext_y = by[1] - by[0]
+        area = ext_x * (ext_y if dim == 2 else 1.0)
+    else:
+        ys_i, xs_i = np.nonzero(rel_grid > 0)
+        cx, cy = ter.cell_centres()
+        bx = (cx[xs_i].min() - 0.5 * ter.dx, cx[xs_i].max() + 0.5 * ter.dx)
+        by = (cy[ys_i].min() - 0.5 * ter.dy, cy[ys_i].max() + 0.5 * ter.dy) if dim == 2 else (0.0, 0.0)
+        ext_x = bx[1] - bx[0]
+        ext_y = by[1] - by[0]
+        area = len(xs_i) * ter.dx * (ter.dy if dim == 2 else 1.0)
+    if scn.numerics.spacing is not None:
+        s = scn.numerics.spacing
+    else:
+        s = area / nres["particles"] if dim == 1 else math.sqrt(area / nres["particles"])
+    small = min(ext_x, ext_y) if dim == 2 else ext_x
+    if s > small:
+        raise ScenarioError(f"spacing {s:g} m is larger than the release ({small:g} m across)",
+                            field="numerics.spacing")
+    nx_ = max(1, int(round(ext_x / s)))
+    px = bx[0] + (np.arange(nx_) + 0.5) * (ext_x / nx_)
+    sx = ext_x / nx_
+    if dim == 2:
+        ny_ = max(1, int(round(ext_y / s)))
+        py = by[0] + (np.arange(ny_) + 0.5) * (ext_y / ny_)
+        sy = ext_y / ny_
+        PX, PY = np.meshgrid(px, py)
+        x = np.column_stack([PX.ravel(), PY.ravel()])
+        cell_area = sx * sy
+    else:
+        x = np.column_stack([px, np.zeros_like(px)])
+        cell_area = sx
+    if r.box is not None:
+        h0 = np.full(x.shape[0], r.box.thickness)
+    else:
+        ix, iy = ter.nearest_cell(x)
+        h0 = rel_grid[iy, ix]
+        keep = h0 > 0
+        x, h0 = x[keep], h0[keep]
+    if x.shape[0] == 0:
+        raise ScenarioError("no node falls inside the release; reduce numerics.spacing", field="numerics.spacing")
+    d = ter.sample(x)
+    cos = 1.0 / np.sqrt(1.0 + d[:, 1] ** 2 + d[:, 2] ** 2)
+    H0 = h0 / cos
+    M = cell_area * H0
+    # --- zones and walls
+    z = scn.zones
+    drained = _zone(z.permeable, ter, base, "zones.permeable", dim)
+    if drained is not None:
+        drained = (drained > 0).astype(np.int8)
+    erod = _zone(z.erodible_depth, ter, base, "zones.erodible_depth", dim)
+    if erod is not None and (erod < 0).any():
+        raise InputRasterError("negative erodible depth", field="zones.erodible_depth")
+    walls = list(ter.walls)
+    for w in z.walls:
+        if dim == 1:
+            walls.append((w.start[0], -1e9, w.start[0], 1e9))
+        else:
+            walls.append((*w.start, *w.end))
+    walls_a = np.array(walls, dtype=np.float64).reshape(-1, 4)
+    # --- runout origin: the downslope edge of the release
+    if scn.report.runout_origin is not None:
+        origin = tuple(scn.report.runout_origin)
+    elif scn.terrain.kind is not None:
+        origin = (float(x[:, 0].max() + 0.5 * sx), float(x[:, 1].mean()))
+    else:
+        k = int(np.argmin(d[:, 0]))
+        origin = (float(x[k, 0]), float(x[k, 1]))
+    return Scene(ter, x, h0, H0, M, s, walls_a, drained, erod, origin, rel_grid)

@@ -1,0 +1,487 @@
+"""One right-hand side and the time loop (thesis 4.8; MODEL.md sections 2, 5, 7).
+
+Plan coordinates ``x = (x1, x2)`` with the terrain ``Z(x)``; the state of node i is its
+plan position, plan velocity ``v`` (the bed-parallel velocity is ``V = (v, v.gradZ)``),
+volume ``M``, vertical depth ``H`` and basal excess pore pressure. The particle is
+constrained to the surface; with ``G = grad Z`` its plan acceleration is
+
+    a = (I - G G^T / (1 + |G|^2)) [ -(g + v^T Hess(Z) v) G  + F_pressure ]   - f V/|V| (plan part)
+
+so a mass on a plane of slope theta accelerates along the bed at ``g sin(theta)``, the
+bed carries the normal acceleration ``g_n = (g + v^T Hess v) cos(theta)`` (gravity plus
+the centripetal term of a curved path, section 2.3.6), and the depth-integrated pressure
+is ``P = 1/2 g_p H^2`` with ``g_p = g_n cos(theta)`` (the along-bed pressure gradient
+``-g cos(theta) dh/ds`` in normal depth ``h = H cos(theta)``). Friction ``f = tau_B/(rho h)``
+acts against V and is applied by the integrator's projection (never reverses a node).
+
+The loop does no I/O: ``simulate`` calls ``on_output(snapshot)`` at output times and
+``progress(t, info)`` every ~0.5 s of wall time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from engine import fd_column, neighbours, sph
+from engine.errors import NumericalInstability
+from engine.integrators import TABLEAUX, project_friction
+from engine.kernels import SUPPORT
+from engine.rheology import basal_tau
+
+
+class Cancelled(Exception):
+    """Raised by a progress callback to stop a run cleanly."""
+
+
+@dataclass
+class Physics:
+    g: float
+    rho: float  # density of the flowing column
+    rho_b: float  # density carried by the grain contacts (rho - rho_w if saturated)
+    rho_w: float
+    law_id: int
+    law_params: np.ndarray
+    curvature: bool = True
+    pore_model: str = "none"  # none | cosine | fd
+    c_v: float = 0.0
+    E_m: float = 0.0
+    nz: int = 20
+    fd_scheme: int = 2
+    fd_theta: float = 0.5
+    drained: np.ndarray | None = None  # permeable-zone raster (ny, nx) of 0/1 on the terrain grid
+
+
+@dataclass
+class Numerics:
+    dim: int
+    kernel_id: int = 0
+    integrator: str = "heun"
+    cfl: float = 0.25
+    alpha: float = 0.3
+    shepard: bool = True
+    smoothing: str = "constant"
+    hsm_max_factor: float = 50.0
+    stop_ke_fraction: float = 0.01
+    max_steps: int = 2_000_000
+
+
+@dataclass
+class Particles:
+    x: np.ndarray  # (N, 2)
+    v: np.ndarray  # (N, 2)
+    M: np.ndarray  # (N,) volume (m3; 1D: m2 per unit width)
+    H: np.ndarray  # (N,) vertical depth (m)
+    hsm: np.ndarray  # (N,) smoothing length (m)
+    pb: np.ndarray  # (N,) basal excess pore pressure (Pa)
+    active: np.ndarray  # (N,) bool: False once a node leaves the terrain
+    p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
+
+    @property
+    def n(self):
+        return self.x.shape[0]
+
+
+@dataclass
+class RunResult:
+    particles: Particles
+    t: float
+    n_steps: int
+    n_rhs: int
+    stopped_at_s: float | None
+    wall_s: float
+    volume_left_domain: float
+    peak_ke: float
+    history: list = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- kernels
+@njit(parallel=True, fastmath=True, cache=True)
+def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
+                     law_id, params, rho, drained_grid,
+                     gp, fg, f, hn, cos_t, speed, grad, gn, drained):
+    """Per node: terrain slope and curvature, normal gravity, gravity force, friction."""
+    n = x.shape[0]
+    ny = derivs.shape[1]
+    nx = derivs.shape[2]
+    for i in prange(n):
+        tmp = np.empty(6)
+        if not active[i]:
+            gp[i] = 0.0
+            fg[i, 0] = 0.0
+            fg[i, 1] = 0.0
+            f[i] = 0.0
+            hn[i] = 0.0
+            cos_t[i] = 1.0
+            speed[i] = 0.0
+            grad[i, 0] = 0.0
+            grad[i, 1] = 0.0
+            gn[i] = g
+            drained[i] = False
+            continue
+        px = x[i, 0]
+        py = x[i, 1]
+        # bilinear sample of z and derivatives (inline of terrain.sample_point)
+        fx = (px - x0) / dx
+        fy = (py - y0) / dy if ny > 1 else 0.0
+        ix = int(math.floor(fx))
+        iy = int(math.floor(fy))
+        if ix < 0:
+            ix, tx = 0, 0.0
+        elif ix >= nx - 1:
+            ix, tx = max(nx - 2, 0), 1.0 if nx > 1 else 0.0
+        else:
+            tx = fx - ix
+        if ny == 1:
+            iy, ty = 0, 0.0
+        elif iy < 0:
+            iy, ty = 0, 0.0
+        elif iy >= ny - 1:
+            iy, ty = ny - 2, 1.0
+        else:
+            ty = fy - iy
+        ix1 = min(ix + 1, nx - 1)
+        iy1 = min(iy + 1, ny - 1)
+        for k in range(6):
+            a = derivs[k, iy, ix] * (1 - tx) + derivs[k, iy, ix1] * tx
+            b = derivs[k, iy1, ix] * (1 - tx) + derivs[k, iy1, ix1] * tx
+            tmp[k] = a * (1 - ty) + b * ty
+        zx = tmp[1]
+        zy = tmp[2]
+        g2 = zx * zx + zy * zy
+        c = 1.0 / math.sqrt(1.0 + g2)
+        vx = v[i, 0]
+        vy = v[i, 1]
+        q = 0.0
+        if curvature:
+            q = vx * vx * tmp[3] + 2.0 * vx * vy * tmp[4] + vy * vy * tmp[5]
+        lam = (g + q) * c  # normal acceleration on the bed
+        if lam < 0.0:
+            lam = 0.0
+        gn[i] = lam
+        gp[i] = lam * c
+        fg[i, 0] = -(g + q) * zx
+        fg[i, 1] = -(g + q) * zy
+        h = H[i] * c
+        hn[i] = h
+        cos_t[i] = c
+        vz = vx * zx + vy * zy
+        s = math.sqrt(vx * vx + vy * vy + vz * vz)
+        speed[i] = s
+        grad[i, 0] = zx
+        grad[i, 1] = zy
+        # permeable zone: nearest cell of the drained raster
+        jx = int(math.floor(fx + 0.5))
+        jy = int(math.floor(fy + 0.5)) if ny > 1 else 0
+        dr = False
+        if drained_grid.shape[0] > 1 or drained_grid.shape[1] > 1:
+            if 0 <= jx < nx and 0 <= jy < ny:
+                dr = drained_grid[jy, jx] != 0
+        drained[i] = dr
+        if h > 1e-9:
+            tau = basal_tau(law_id, h, s, pb[i], lam / g, params)
+            f[i] = tau / (rho * h)
+        else:
+            f[i] = 0.0
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def combine(acc_p, fg, grad, active, out):
+    """a = (I - G G^T/(1+|G|^2)) (F_pressure + F_gravity)."""
+    for i in prange(acc_p.shape[0]):
+        if not active[i]:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            continue
+        gx = acc_p[i, 0] + fg[i, 0]
+        gy = acc_p[i, 1] + fg[i, 1]
+        zx = grad[i, 0]
+        zy = grad[i, 1]
+        k = (zx * gx + zy * gy) / (1.0 + zx * zx + zy * zy)
+        out[i, 0] = gx - k * zx
+        out[i, 1] = gy - k * zy
+
+
+@njit(parallel=True, cache=True)
+def cosine_update(pb, hn, dH, cos_t, gp, c_v, rho_prime, rho_w, drained, dt, out):
+    """Quarter-cosine pore pressure (eq. 4.63), integrated exactly over dt:
+    d(dp_b)/dt = rho' g_p dH/dt - beta dp_b,  beta = pi^2 c_v / (4 h^2)."""
+    for i in prange(pb.shape[0]):
+        h = hn[i]
+        if h <= 1e-9:
+            out[i] = 0.0
+            continue
+        if drained[i]:
+            # a permeable base drains the whole column in this model (MODEL.md section 5)
+            out[i] = -rho_w * gp[i] / cos_t[i] * h if cos_t[i] > 0 else 0.0
+            continue
+        src = rho_prime * gp[i] * dH[i]
+        beta = math.pi * math.pi * c_v / (4.0 * h * h)
+        z = beta * dt
+        if z < 1e-12:
+            out[i] = pb[i] + src
+        else:
+            e = math.exp(-z)
+            out[i] = pb[i] * e + src * (1.0 - e) / z
+
+
+# --------------------------------------------------------------------------- evaluation
+class _Eval:
+    """Work arrays of one right-hand-side evaluation (allocated once per run)."""
+
+    def __init__(self, n):
+        self.gp = np.empty(n)
+        self.fg = np.empty((n, 2))
+        self.f = np.empty(n)
+        self.hn = np.empty(n)
+        self.cos = np.empty(n)
+        self.speed = np.empty(n)
+        self.grad = np.empty((n, 2))
+        self.gn = np.empty(n)
+        self.drained = np.zeros(n, np.bool_)
+        self.accp = np.empty((n, 2))
+        self.dHdt = np.empty(n)
+        self.vrel = np.empty(n)
+
+
+def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Numerics, pb):
+    """One right-hand side at (x, v): returns (a, f, dHdt, H, eval-arrays)."""
+    n = x.shape[0]
+    sup = SUPPORT[num.kernel_id]
+    hsm = P.hsm
+    active = P.active
+    if walls.shape[0]:
+        src, gx, gv = sph.wall_ghosts(x, v, P.M, H_prev, hsm, active, n, walls, sup)
+    else:
+        src = np.zeros(0, np.int64)
+    if src.shape[0]:
+        X = np.concatenate((x, gx))
+        V = np.concatenate((v, gv))
+        M = np.concatenate((P.M, P.M[src]))
+        Hp = np.concatenate((H_prev, H_prev[src]))
+        HS = np.concatenate((hsm, hsm[src]))
+        act = np.concatenate((active, np.ones(src.shape[0], np.bool_)))
+    else:
+        X, V, M, Hp, HS, act = x, v, P.M, H_prev, hsm, active
+    amax = float(hsm[active].max()) if active.any() else float(hsm.max())
+    cl = neighbours.build(X, sup * amax, act)
+    cells = cl.unpack()
+    Hall = np.empty(X.shape[0])
+    sph.depth(X, M, Hp, HS, act, n, num.kernel_id, num.dim, False, *cells, Hall)
+    if src.shape[0]:
+        Hall[n:] = Hall[src]
+    if num.shepard:
+        # eq. 4.80: normalize by the partition of unity sum_j (M_j / H_j) W_ij of the summed depths
+        Hs = Hall
+        Hall = np.empty(X.shape[0])
+        sph.depth(X, M, Hs, HS, act, n, num.kernel_id, num.dim, True, *cells, Hall)
+        if src.shape[0]:
+            Hall[n:] = Hall[src]
+    H = Hall[:n]
+    e = _Eval(n)
+    d = terrain.derivs
+    drained_grid = phys.drained if phys.drained is not None else np.zeros((1, 1), np.int8)
+    terrain_friction(d, terrain.x0, terrain.y0, terrain.dx, terrain.dy, x, v, H, pb, active,
+                     phys.g, phys.curvature, phys.law_id, phys.law_params, phys.rho, drained_grid,
+                     e.gp, e.fg, e.f, e.hn, e.cos, e.speed, e.grad, e.gn, e.drained)
+    gp_all = np.concatenate((e.gp, e.gp[src])) if src.shape[0] else e.gp
+    sph.pressure_forces(X, V, M, Hall, HS, gp_all, act, n, num.kernel_id, num.dim, num.alpha,
+                        *cells, e.accp, e.dHdt, e.vrel)
+    a = np.empty((n, 2))
+    combine(e.accp, e.fg, e.grad, active, a)
+    if num.dim == 1:
+        a[:, 1] = 0.0
+    return a, e.f, e.dHdt, H, e
+
+
+def time_step(P: Particles, e: _Eval, a, num: Numerics) -> float:
+    act = P.active
+    if not act.any():
+        return math.inf
+    hsm = P.hsm[act]
+    c = np.sqrt(np.maximum(e.gp[act], 0.0) * np.maximum(P.H[act], 0.0))
+    s = e.speed[act]
+    dt1 = np.min(hsm / (s + c + 1e-12))
+    vr = e.vrel[act]
+    dt2 = 0.5 * np.min(hsm / (vr + 1e-12))
+    am = np.sqrt(a[act, 0] ** 2 + a[act, 1] ** 2)
+    dt3 = np.min(np.sqrt(hsm / (am + 1e-12)))
+    return num.cfl * min(dt1, dt2, dt3)
+
+
+# --------------------------------------------------------------------------- loop
+def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numerics,
+             end_time: float, output_interval: float, on_output=None, progress=None,
+             erosion=None) -> RunResult:
+    """Integrate from t = 0 to ``end_time`` (or until the stop criterion)."""
+    A, b = TABLEAUX[num.integrator]
+    ns = len(b)
+    walls = np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, 4)
+    t = 0.0
+    n_steps = 0
+    n_rhs = 0
+    peak_ke = 0.0
+    stopped_at = None
+    wall0 = time.perf_counter()
+    last_prog = wall0
+    next_out = 0.0
+    hsm0 = P.hsm.copy()
+    kmon = hsm0 / np.maximum(P.M / np.maximum(P.H, 1e-12), 1e-300) ** (1.0 / num.dim)
+    vol_out = 0.0
+    rho_prime = phys.rho_b
+    nz = phys.nz
+    if phys.pore_model == "fd" and P.p is None:
+        P.p = np.zeros((P.n, nz))
+        fd_column.init_profile(P.pb, nz, P.p)
+    history = []
+    while True:
+        # stage 1 at the current state
+        a1, f1, dh1, H1, e1 = evaluate(P, P.x, P.v, P.H, terrain, walls, phys, num, P.pb)
+        n_rhs += 1
+        P.H = H1
+        if not np.all(np.isfinite(a1[P.active])) or not np.all(np.isfinite(H1[P.active])):
+            raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps})")
+        ke = 0.5 * phys.rho * float(np.sum(P.M[P.active] * e1.speed[P.active] ** 2))
+        peak_ke = max(peak_ke, ke)
+        # outputs
+        if t >= next_out - 1e-9 * max(1.0, end_time):
+            snap = _snapshot(P, e1, t, ke)
+            history.append({"t": t, "ke": ke})
+            if on_output is not None:
+                on_output(snap)
+            next_out += output_interval
+        # stop?
+        if t >= end_time - 1e-12 * max(1.0, end_time):
+            break
+        if num.stop_ke_fraction > 0 and peak_ke > 0 and ke < num.stop_ke_fraction * peak_ke \
+                and t > 2 * output_interval:
+            stopped_at = t
+            if on_output is not None and history[-1]["t"] != t:
+                on_output(_snapshot(P, e1, t, ke))
+            break
+        if num.stop_ke_fraction > 0 and peak_ke == 0.0 and t > min(end_time, 1.0):
+            stopped_at = t  # nothing moves: the mass is held at rest
+            if on_output is not None and history[-1]["t"] != t:
+                on_output(_snapshot(P, e1, t, ke))
+            break
+        if n_steps >= num.max_steps:
+            break
+        dt = time_step(P, e1, a1, num)
+        dt = min(dt, next_out - t, end_time - t, output_interval)
+        if not dt > 0:
+            dt = max(next_out - t, 1e-9)
+        # Runge-Kutta stages with friction projection
+        x0, v0 = P.x, P.v
+        As = [a1]
+        Fs = [f1]
+        Vs = [v0]
+        Ds = [dh1]
+        Hprev = H1
+        for k in range(1, ns):
+            xk = x0.copy()
+            wk = v0.copy()
+            Fk = np.zeros(P.n)
+            for j in range(k):
+                if A[k, j] != 0.0:
+                    xk += dt * A[k, j] * Vs[j]
+                    wk += dt * A[k, j] * As[j]
+                    Fk += dt * A[k, j] * Fs[j]
+            vk = np.empty_like(wk)
+            grad = terrain.sample(xk)[:, 1:3]
+            project_friction(wk, Fk, grad, P.active, vk)
+            ak, fk, dhk, Hk, _ = evaluate(P, xk, vk, Hprev, terrain, walls, phys, num, P.pb)
+            n_rhs += 1
+            Hprev = Hk
+            As.append(ak)
+            Fs.append(fk)
+            Vs.append(vk)
+            Ds.append(dhk)
+        xn = x0.copy()
+        wn = v0.copy()
+        Fn = np.zeros(P.n)
+        dH = np.zeros(P.n)
+        for j in range(ns):
+            xn += dt * b[j] * Vs[j]
+            wn += dt * b[j] * As[j]
+            Fn += dt * b[j] * Fs[j]
+            dH += dt * b[j] * Ds[j]
+        vn = np.empty_like(wn)
+        grad = terrain.sample(xn)[:, 1:3]
+        project_friction(wn, Fn, grad, P.active, vn)
+        if num.dim == 1:
+            xn[:, 1] = 0.0
+            vn[:, 1] = 0.0
+        if walls.shape[0]:
+            sph.enforce_walls(x0, xn, vn, P.active, walls)
+        # pore pressure
+        if phys.pore_model == "cosine":
+            pbn = np.empty(P.n)
+            cosine_update(P.pb, e1.hn, dH, e1.cos, e1.gp, phys.c_v, rho_prime, phys.rho_w,
+                          e1.drained, dt, pbn)
+            P.pb = pbn
+        elif phys.pore_model == "fd":
+            h_old = e1.hn
+            h_new = np.maximum(e1.hn + dH * e1.cos, 0.0)
+            nn = np.zeros(P.n)
+            cv = np.full(P.n, phys.c_v)
+            Em = np.full(P.n, phys.E_m)
+            rpg = rho_prime * e1.gn
+            rwg = phys.rho_w * e1.gn
+            pn = np.empty_like(P.p)
+            fd_column.fd_step(P.p, h_old, h_new, nn, nn, cv, Em, rpg, rwg, e1.drained, dt,
+                              phys.fd_scheme, phys.fd_theta, pn)
+            P.p = pn
+            P.pb = pn[:, 0].copy()
+        # smoothing length
+        if num.smoothing == "monaghan":
+            Hs = np.maximum(P.H + dH, 1e-12)
+            P.hsm = np.clip(kmon * (P.M / Hs) ** (1.0 / num.dim), 0.5 * hsm0,
+                            num.hsm_max_factor * hsm0)
+        elif num.smoothing == "benz":
+            ratio = np.maximum(1.0 + dH / np.maximum(P.H, 1e-12), 1e-3)
+            P.hsm = np.clip(P.hsm * ratio ** (-1.0 / num.dim), 0.5 * hsm0, num.hsm_max_factor * hsm0)
+        P.x, P.v = xn, vn
+        # leaving the terrain
+        inside = terrain.inside(P.x)
+        gone = P.active & ~inside
+        if gone.any():
+            vol_out += float(P.M[gone].sum())
+            P.active = P.active & inside
+            P.v[gone] = 0.0
+        if erosion is not None:
+            erosion(P, e1, dt)
+        t += dt
+        n_steps += 1
+        now = time.perf_counter()
+        if progress is not None and now - last_prog > 0.5:
+            last_prog = now
+            progress(t, {"steps": n_steps, "particles": int(P.active.sum()),
+                         "steps_per_s": n_steps / max(now - wall0, 1e-9)})
+    return RunResult(P, t, n_steps, n_rhs, stopped_at, time.perf_counter() - wall0, vol_out,
+                     peak_ke, history)
+
+
+def _snapshot(P: Particles, e: _Eval, t: float, ke: float) -> dict:
+    act = P.active
+    hn = np.where(act, e.hn, 0.0)
+    rho_scale = np.where(hn > 0, e.gn * hn, 1.0)
+    return {
+        "t": t,
+        "x": P.x.copy(),
+        "v": P.v.copy(),
+        "speed": np.where(act, e.speed, 0.0),
+        "h": hn,  # normal depth
+        "H": P.H.copy(),
+        "M": P.M.copy(),
+        "hsm": P.hsm.copy(),
+        "pb": np.where(act, P.pb, 0.0),
+        "pb_over_gh": P.pb / rho_scale,
+        "active": act.copy(),
+        "cos": e.cos.copy(),
+        "ke": ke,
+        "p_column": None if P.p is None else P.p.copy(),
+    }
