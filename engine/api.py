@@ -75,7 +75,7 @@ def prepare(scn: Scenario, scene: Scene):
     num = Numerics(dim=dim, kernel_id=KERNELS[nm.kernel], integrator=res["integrator"], cfl=res["cfl"],
                    alpha=nm.artificial_viscosity, shepard=nm.height == "shepard", smoothing=nm.smoothing,
                    stop_ke_fraction=nm.stop_ke_fraction, max_steps=nm.max_steps,
-                   hsm_max_factor=nm.smoothing_max_factor or (50.0 if dim == 1 else 6.0))
+                   hsm_max_factor=nm.smoothing_max_factor or (50.0 if dim == 1 else 2.0))
     N = scene.n
     cos = scene.h0 / scene.H0
     pb = np.zeros(N)

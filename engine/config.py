@@ -181,7 +181,7 @@ class NumericsSection(_Strict):
     cfl: float | None = Field(None, gt=0.0, le=1.0, description="CFL number of eq. 4.76; default from fidelity.")
     smoothing: Literal["constant", "monaghan", "benz"] = Field("monaghan", description="Smoothing length: constant, or variable with the depth (Monaghan eq. 4.77, default; Benz eq. 4.78-4.79).")
     smoothing_factor: float = Field(1.3, ge=0.8, le=3.0, description="h_sm / spacing (constant) or k of eq. 4.77.")
-    smoothing_max_factor: float | None = Field(None, ge=1.0, le=100.0, description="Cap of a variable h_sm over its initial value (default 50 in 1D, 6 in 2D).")
+    smoothing_max_factor: float | None = Field(None, ge=1.0, le=100.0, description="Cap of a variable h_sm over its initial value (default 50 in 1D, 2 in 2D: the cell list grows with the largest h_sm).")
     stop_ke_fraction: float = Field(0.01, ge=0.0, lt=1.0, description="Stop once kinetic energy < this fraction of its peak; 0 runs to end_time.")
     artificial_viscosity: float = Field(0.3, ge=0.0, le=5.0, description="Monaghan artificial viscosity alpha (-).")
     height: Literal["shepard", "summation"] = Field("shepard", description="Depth by normalized (eq. 4.80) or plain summation (eq. 4.65).")

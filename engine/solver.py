@@ -80,6 +80,8 @@ class Particles:
     pb: np.ndarray  # (N,) basal excess pore pressure (Pa)
     active: np.ndarray  # (N,) bool: False once a node leaves the terrain
     p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
+    Hsum: np.ndarray | None = None  # plain-summation depth of the last accepted evaluation
+    Hsum_new: np.ndarray | None = None
 
     @property
     def n(self):
@@ -270,17 +272,17 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
     amax = float(hsm[active].max()) if active.any() else float(hsm.max())
     cl = neighbours.build(X, sup * amax, act)
     cells = cl.unpack()
+    # Shepard normalization (eq. 4.80) with the partition-of-unity weights M_j / H_j of the
+    # previous evaluation's plain summation (one pass instead of two).
+    Hsum_prev = P.Hsum if P.Hsum is not None else H_prev
+    inv = np.where(Hsum_prev > 0, P.M / np.maximum(Hsum_prev, 1e-300), 0.0)
+    inv_all = np.concatenate((inv, inv[src])) if src.shape[0] else inv
     Hall = np.empty(X.shape[0])
-    sph.depth(X, M, Hp, HS, act, n, num.kernel_id, num.dim, False, *cells, Hall)
+    Hsum = np.empty(n)
+    sph.depth(X, M, inv_all, HS, act, n, num.kernel_id, num.dim, num.shepard, *cells, Hall[:n], Hsum)
     if src.shape[0]:
         Hall[n:] = Hall[src]
-    if num.shepard:
-        # eq. 4.80: normalize by the partition of unity sum_j (M_j / H_j) W_ij of the summed depths
-        Hs = Hall
-        Hall = np.empty(X.shape[0])
-        sph.depth(X, M, Hs, HS, act, n, num.kernel_id, num.dim, True, *cells, Hall)
-        if src.shape[0]:
-            Hall[n:] = Hall[src]
+    P.Hsum_new = Hsum
     H = Hall[:n]
     e = _Eval(n)
     d = terrain.derivs
@@ -343,6 +345,7 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
         a1, f1, dh1, H1, e1 = evaluate(P, P.x, P.v, P.H, terrain, walls, phys, num, P.pb)
         n_rhs += 1
         P.H = H1
+        P.Hsum = P.Hsum_new
         if not np.all(np.isfinite(a1[P.active])) or not np.all(np.isfinite(H1[P.active])):
             raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps})")
         ke = 0.5 * phys.rho * float(np.sum(P.M[P.active] * e1.speed[P.active] ** 2))

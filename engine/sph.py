@@ -19,15 +19,20 @@ from engine.kernels import W, dWdr, support
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def depth(x, M, H_prev, hsm, active, nreal, kernel_id, dim, shepard,
-          start, index, xmin, ymin, size, ncx, ncy, out):
+def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard,
+          start, index, xmin, ymin, size, ncx, ncy, out, out_sum):
+    """out = sum_j M_j W_ij / sum_j inv_prev_j W_ij (Shepard, eq. 4.80) or the plain sum
+    (eq. 4.65); out_sum always receives the plain sum. inv_prev_j = M_j / H_j of the
+    previous plain summation (the partition-of-unity weights)."""
     sup = support(kernel_id)
     for i in prange(nreal):
         if not active[i]:
             out[i] = 0.0
+            out_sum[i] = 0.0
             continue
         xi = x[i, 0]
         yi = x[i, 1]
+        hi = hsm[i]
         ix = int(math.floor((xi - xmin) / size))
         iy = int(math.floor((yi - ymin) / size))
         num = 0.0
@@ -39,13 +44,14 @@ def depth(x, M, H_prev, hsm, active, nreal, kernel_id, dim, shepard,
                     j = index[k]
                     dx = xi - x[j, 0]
                     dy = yi - x[j, 1]
-                    r = math.sqrt(dx * dx + dy * dy)
-                    hij = 0.5 * (hsm[i] + hsm[j])
-                    if r < sup * hij:
-                        w = W(kernel_id, r, hij, dim)
+                    r2 = dx * dx + dy * dy
+                    hij = 0.5 * (hi + hsm[j])
+                    rs = sup * hij
+                    if r2 < rs * rs:
+                        w = W(kernel_id, math.sqrt(r2), hij, dim)
                         num += M[j] * w
-                        if H_prev[j] > 0.0:
-                            den += M[j] / H_prev[j] * w
+                        den += inv_prev[j] * w
+        out_sum[i] = num
         if shepard and den > 0.0:
             out[i] = num / den
         else:
@@ -104,13 +110,13 @@ def pressure_forces(x, v, M, H, hsm, gp, active, nreal, kernel_id, dim, alpha,
                     ax -= M[j] * term * gx
                     ay -= M[j] * term * gy
                     dh += M[j] * (dvx * gx + dvy * gy)
-                    s = math.sqrt(dvx * dvx + dvy * dvy)
-                    if s > vr:
-                        vr = s
+                    s2 = dvx * dvx + dvy * dvy
+                    if s2 > vr:
+                        vr = s2
         acc[i, 0] = ax
         acc[i, 1] = ay
         dHdt[i] = dh
-        vrel[i] = vr
+        vrel[i] = math.sqrt(vr)
 
 
 @njit(parallel=True, fastmath=True, cache=True)

@@ -1,0 +1,135 @@
+"""Right-hand-side and neighbour-search throughput (a benchmark, not a test).
+
+    python benchmarks/bench_rhs.py [--out benchmarks/results/rhs.json] [--sizes 10000 100000]
+
+For each particle count (2D, a jittered lattice on a 30 deg plane, one output of
+``engine.solver.evaluate`` = one full right-hand side: wall ghosts, cell list, two-pass
+Shepard depth, terrain + friction, pressure forces) and thread count, reports
+  * rhs_particle_evals_per_s = N * evaluations / s (warm: compiled and cached),
+  * neighbour_pairs_per_s    = pairs visited by ``neighbours.count_pairs`` / s,
+  * cold_first_call_s        = first evaluation in a fresh process with an empty Numba
+                               cache (compilation included), measured in a subprocess,
+and prints JSON with the machine (CPU model, cores) and the thread count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def setup(n: int):
+    from engine import api
+    from engine.config import load_scenario
+    from engine.scene import build_scene
+
+    side = float(np.sqrt(n))  # spacing 1 m
+    scn = load_scenario({
+        "scenario": {"end_time": 1.0, "dimension": 2},
+        "terrain": {"kind": "plane", "slope_deg": 30.0, "length": side + 40, "width": side + 40, "cell": 2.0},
+        "release": {"box": {"x": [20.0, 20.0 + side], "y": [-side / 2, side / 2], "thickness": 1.0},
+                    "solid_fraction": 1.0},
+        "model": {"rheology": {"law": "voellmy", "mu": 0.2, "xi": 500.0}, "pore_pressure": {"model": "none"}},
+        "numerics": {"spacing": 1.0},
+    })
+    scene = build_scene(scn, None)
+    phys, num, P, _ = api.prepare(scn, scene)
+    rng = np.random.default_rng(0)
+    P.x = P.x + rng.uniform(-0.2, 0.2, P.x.shape)
+    P.v = rng.normal(0, 1.0, P.v.shape)
+    return scene, phys, num, P
+
+
+def measure(n: int, threads: int, reps: int) -> dict:
+    import numba
+
+    from engine import neighbours
+    from engine.kernels import SUPPORT
+    from engine.solver import evaluate
+
+    numba.set_num_threads(threads)
+    scene, phys, num, P = setup(n)
+    t0 = time.perf_counter()
+    evaluate(P, P.x, P.v, P.H, scene.terrain, scene.walls, phys, num, P.pb)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        evaluate(P, P.x, P.v, P.H, scene.terrain, scene.walls, phys, num, P.pb)
+    dt = (time.perf_counter() - t0) / reps
+    rad = SUPPORT[num.kernel_id] * P.hsm
+    cl = neighbours.build(P.x, float(rad.max()))
+    cnt = np.empty(P.n, np.int64)
+    neighbours.count_pairs(P.x, P.n, rad, *cl.unpack(), cnt)
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        cl = neighbours.build(P.x, float(rad.max()))
+        neighbours.count_pairs(P.x, P.n, rad, *cl.unpack(), cnt)
+    dtn = (time.perf_counter() - t0) / reps
+    return {"n_particles": int(P.n), "threads": threads, "rhs_s": dt,
+            "rhs_particle_evals_per_s": P.n / dt, "mean_neighbours": float(cnt.mean()),
+            "neighbour_pairs_per_s": float(cnt.sum()) / dtn, "first_call_in_process_s": first}
+
+
+def cold(n: int, threads: int) -> float:
+    """First evaluation in a fresh interpreter with an empty Numba cache."""
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, NUMBA_CACHE_DIR=d, NUMBA_NUM_THREADS=str(max(threads, 1)))
+        code = ("import time,sys; sys.path.insert(0, %r); t=time.perf_counter();"
+                "from benchmarks.bench_rhs import setup; from engine.solver import evaluate;"
+                "s,ph,nu,P=setup(%d); evaluate(P,P.x,P.v,P.H,s.terrain,s.walls,ph,nu,P.pb);"
+                "print(time.perf_counter()-t)") % (str(Path(__file__).resolve().parent.parent), n)
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        return float(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000])
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--reps", type=int, default=10)
+    ap.add_argument("--no-cold", action="store_true")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args(argv)
+    import numba
+
+    res = {"machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
+                       "numba": numba.__version__, "numba_max_threads": numba.config.NUMBA_NUM_THREADS},
+           "results": []}
+    for n in a.sizes:
+        for th in a.threads:
+            if th > numba.config.NUMBA_NUM_THREADS:
+                continue
+            r = measure(n, th, a.reps if n <= 20_000 else max(2, a.reps // 4))
+            if not a.no_cold:
+                r["cold_first_call_s"] = cold(n, th)
+            res["results"].append(r)
+            print(json.dumps(r), file=sys.stderr)
+    txt = json.dumps(res, indent=2)
+    print(txt)
+    if a.out:
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(txt)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
