@@ -44,7 +44,8 @@ def inspect(scn: Scenario, base_dir: Path | str | None = None) -> dict:
 
 
 def _model_choice(scn: Scenario, scene: Scene) -> dict:
-    phases, why_ph = choose_phases(scn)
+    length = float(np.ptp(scene.x[:, 0])) + scene.spacing
+    phases, why_ph = choose_phases(scn, length, float(scene.h0.max()))
     pp, why_pp = choose_pore_pressure(scn, scene.drained is not None and bool(scene.drained.any()))
     return {"phases": phases, "phases_reason": why_ph, "pore_pressure": pp, "pore_pressure_reason": why_pp}
 
@@ -78,12 +79,62 @@ def prepare(scn: Scenario, scene: Scene):
                    hsm_max_factor=nm.smoothing_max_factor or (50.0 if dim == 1 else 2.0))
     N = scene.n
     cos = scene.h0 / scene.H0
+    hsm0 = nm.smoothing_factor * scene.spacing
+    if choice["phases"] == 2:
+        return _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0)
     pb = np.zeros(N)
     if choice["pore_pressure"] != "none":
         pb = r.p_rel * rho_b * mat.g * cos * scene.h0
     P = Particles(x=scene.x.copy(), v=np.zeros((N, 2)), M=scene.M.copy(), H=scene.H0.copy(),
-                  hsm=np.full(N, nm.smoothing_factor * scene.spacing), pb=pb,
-                  active=np.ones(N, np.bool_))
+                  hsm=np.full(N, hsm0), pb=pb, active=np.ones(N, np.bool_))
+    return phys, num, P, choice
+
+
+def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
+    """Solid and fluid node sets on the release lattice; per-phase laws and the drag law."""
+    from engine.interaction import DRAG_LAWS
+    from engine.interaction import pack_params as pack_drag
+
+    mat = scn.material
+    r = scn.release
+    n = 1.0 - r.solid_fraction
+    rho = phys.rho
+    cos = scene.h0 / scene.H0
+    fl = scn.model.fluid_rheology or {"law": "manning", "n": 0.02}
+    flaw = LAWS[fl["law"]]
+    fparams = pack_params(flaw.params.model_validate(fl), mat.rho_w, mat.rho_w, mat.g)
+    # the solid's law: grain contacts carry rho_s h_s g cos - (hydrostatic + excess) pore pressure;
+    # the turbulent / viscous terms use the mixture density
+    sparams = pack_params(lp, rho, mat.rho_s, mat.g)
+    k = max(len(sparams), len(fparams))
+    P2 = np.zeros((2, k))
+    P2[0, :len(sparams)] = sparams
+    P2[1, :len(fparams)] = fparams
+    phys.law_ids = np.array([law.law_id, flaw.law_id], np.int64)
+    phys.params2 = P2
+    phys.rho_f = np.array([mat.rho_s, mat.rho_w])
+    phys.rho_s = mat.rho_s
+    phys.n0 = n
+    phys.two_phase = True
+    dl = DRAG_LAWS[scn.model.interaction["law"]]
+    phys.drag_law = dl.law_id
+    phys.drag_params = pack_drag(dl.params.model_validate(scn.model.interaction), mat.rho_s, mat.rho_w, mat.g)
+    Ns = scene.n
+    area = scene.M / scene.H0
+    Hs = (1.0 - n) * scene.H0
+    Hw = n * scene.H0 + r.fluid_depth / cos
+    x = np.concatenate((scene.x, scene.x))
+    M = np.concatenate((area * Hs, area * Hw))
+    H = np.concatenate((Hs, Hw))
+    phase = np.concatenate((np.zeros(Ns, np.int8), np.ones(Ns, np.int8)))
+    pb = np.zeros(2 * Ns)
+    if choice["pore_pressure"] != "none":
+        pb[:Ns] = r.p_rel * phys.rho_b * mat.g * cos * scene.h0
+    k_s = scn.numerics.smoothing_factor
+    hsm = np.full(2 * Ns, hsm0)
+    P = Particles(x=x, v=np.zeros((2 * Ns, 2)), M=M, H=H, hsm=hsm, pb=pb,
+                  active=np.ones(2 * Ns, np.bool_), phase=phase)
+    _ = k_s
     return phys, num, P, choice
 
 
@@ -139,6 +190,17 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
                   "dimension": scn.scenario.dimension},
         "front": front,
     }
+    if P.phase is not None:
+        out["phases"] = {}
+        for name, ph in (("solid", 0), ("fluid", 1)):
+            ro, fxp = rec.runout(f"{name}_depth")
+            out["phases"][name] = {
+                "runout_m": ro,
+                "front_x_max": float(np.nanmax([r[f"{name}_front_x"] for r in rec.rows])),
+                "volume_m3": float(P.M[P.active & (P.phase == ph)].sum()),
+                "volume_initial_m3": float(P.M[P.phase == ph].sum()),
+                "front": [{"t": r["t"], "x": r[f"{name}_front_distance"]} for r in rec.rows],
+            }
     return _clean(out)
 
 
@@ -172,6 +234,10 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
     io.write_geotiff(folder / "final_pore_pressure.tif", np.where(dep > 1e-4, fin, nod), ter,
                      description="final basal excess pore pressure (Pa)")
     io.write_geotiff(folder / "erosion_depth.tif", np.zeros(ter.z.shape), ter, description="erosion depth (m)")
+    if "solid_depth" in rec.last:
+        io.write_geotiff(folder / "solid_depth.tif", rec.last["solid_depth"], ter, description="final solid depth (m)")
+        io.write_geotiff(folder / "fluid_depth.tif", rec.last["fluid_depth"], ter, description="final fluid depth (m)")
+        io.write_geotiff(folder / "porosity.tif", rec.last["porosity"], ter, description="final porosity (-)")
     with open(folder / "timeseries.csv", "w", newline="") as f:
         cols = list(rec.rows[0].keys())
         w = csv.DictWriter(f, fieldnames=cols)
@@ -196,6 +262,11 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
             "node_basal_excess_pore_pressure": (("time", "node"), stack("pb"),
                                                 {"units": "Pa", "long_name": "node basal excess pore pressure"}),
         }
+        if rec.profiles[0].get("phase") is not None:
+            ph = np.full((T, n), -1.0)
+            for i, p in enumerate(rec.profiles):
+                ph[i, :len(p["phase"])] = p["phase"]
+            profiles["node_phase"] = (("time", "node"), ph, {"long_name": "node phase (0 solid, 1 fluid)"})
         if rec.profiles[0].get("p_column") is not None:
             cols = np.stack([p["p_column"] for p in rec.profiles])
             profiles["node_pore_pressure_column"] = (("time", "node", "zeta"), cols,
@@ -204,8 +275,12 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
                     scn.scenario.dimension, profiles)
     ft = [r["t"] for r in rec.rows]
     fx = [r["front_distance"] for r in rec.rows]
+    extra = None
+    if "phases" in summary:
+        extra = {f"{k} front": ([r["t"] for r in rec.rows], [r[f"{k}_front_distance"] for r in rec.rows])
+                 for k in ("solid", "fluid")}
     io.write_quicklook(folder / "quicklook.png", ter, dep, ft, fx,
-                       f"{scn.scenario.name}: deposit, runout {summary['runout_m'] or 0:.1f} m")
+                       f"{scn.scenario.name}: deposit, runout {summary['runout_m'] or 0:.1f} m", extra)
     (folder / "summary.json").write_text(json.dumps(summary, indent=2))
 
 

@@ -150,7 +150,7 @@ class ModelSection(_Strict):
 
     @field_validator("rheology", "fluid_rheology")
     @classmethod
-    def _law(cls, v):
+    def _law(cls, v, info):
         if v is None:
             return v
         from engine.rheology import LAWS
@@ -160,7 +160,46 @@ class ModelSection(_Strict):
         if v["law"] not in LAWS:
             raise ValueError(f"unknown law '{v['law']}'; known: {', '.join(sorted(LAWS))}")
         LAWS[v["law"]].params.model_validate(v)
+        use = "solid" if info.field_name == "rheology" else "fluid"
+        if use == "fluid" and "fluid" not in LAWS[v["law"]].phases and "mixture" not in LAWS[v["law"]].phases:
+            raise ValueError(f"law '{v['law']}' is not valid for the fluid phase")
         return v
+
+    @field_validator("interaction")
+    @classmethod
+    def _drag(cls, v):
+        if v is None:
+            return v
+        from engine.interaction import DRAG_LAWS
+
+        if "law" not in v:
+            raise ValueError("missing key 'law'")
+        if v["law"] not in DRAG_LAWS:
+            raise ValueError(f"unknown drag law '{v['law']}'; known: {', '.join(sorted(DRAG_LAWS))}")
+        DRAG_LAWS[v["law"]].params.model_validate(v)
+        return v
+
+    @field_validator("erosion")
+    @classmethod
+    def _erosion(cls, v):
+        from engine.erosion_laws import EROSION_LAWS
+
+        if "law" not in v:
+            raise ValueError("missing key 'law'")
+        if v["law"] not in EROSION_LAWS:
+            raise ValueError(f"unknown erosion law '{v['law']}'; known: {', '.join(sorted(EROSION_LAWS))}")
+        EROSION_LAWS[v["law"]].params.model_validate(v)
+        return v
+
+    @model_validator(mode="after")
+    def _phases(self):
+        if self.phases == 1 and self.fluid_rheology is not None:
+            raise ValueError("model.fluid_rheology: a fluid law was given for a one-phase run (phases = 1)")
+        if self.phases == 1 and self.interaction is not None:
+            raise ValueError("model.interaction: a drag law was given for a one-phase run (phases = 1)")
+        if self.phases == 2 and self.interaction is None:
+            raise ValueError("model.interaction: a two-phase run needs a drag law")
+        return self
 
 
 # --------------------------------------------------------------------------- [numerics]
@@ -214,6 +253,11 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _cross(self):
+        two = self.model.phases == 2 or (self.model.phases == "auto" and self.model.interaction is not None)
+        if two and not (0.0 < 1.0 - self.release.solid_fraction < 1.0):
+            raise ValueError("release.solid_fraction: a two-phase run needs a porosity 1 - solid_fraction in (0, 1)")
+        if two and not self.material.rho_s > self.material.rho_w > 0:
+            raise ValueError("material.rho_s: a two-phase run needs rho_s > rho_w > 0")
         if self.scenario.output_interval > self.scenario.end_time:
             self.scenario.output_interval = self.scenario.end_time
         return self

@@ -188,6 +188,9 @@ def write_netcdf(path: Path, ter: Terrain, frames: list[dict], dim: int, profile
         "speed": ("depth-averaged speed", "m s-1"),
         "basal_excess_pore_pressure": ("basal excess pore pressure", "Pa"),
         "p_rel": ("relative basal excess pore pressure", "1"),
+        "solid_depth": ("solid phase depth normal to the bed", "m"),
+        "fluid_depth": ("fluid phase depth normal to the bed", "m"),
+        "porosity": ("porosity h_w / h", "1"),
     }
     for k, (long, unit) in names.items():
         if k in frames[0]:

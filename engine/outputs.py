@@ -41,8 +41,10 @@ class Recorder:
         self.last_snap: dict | None = None
 
     # ------------------------------------------------------------------ gridding
-    def grid(self, snap: dict) -> dict:
+    def grid(self, snap: dict, mask: np.ndarray | None = None) -> dict:
         act = snap["active"] & (snap["H"] > 0)
+        if mask is not None:
+            act = act & mask
         ter = self.ter
         ny, nx = ter.z.shape
         out = {k: np.zeros((ny, nx)) for k in ("depth", "speed", "basal_excess_pore_pressure", "p_rel")}
@@ -98,7 +100,18 @@ class Recorder:
         h = snap["h"]
         snap["p_rel"] = np.where(h > 1e-9, snap["pb_over_gh"] / self.rho_b, 0.0) if self.rho_b > 0 \
             else np.zeros_like(h)
-        g = self.grid(snap)
+        phase = snap.get("phase")
+        if phase is None:
+            g = self.grid(snap)
+        else:
+            gs = self.grid(snap, phase == 0)
+            gw = self.grid(snap, phase == 1)
+            ga = self.grid(snap)
+            tot = gs["depth"] + gw["depth"]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                por = np.where(tot > 1e-4, gw["depth"] / np.maximum(tot, 1e-300), np.nan)
+            g = {"depth": tot, "speed": ga["speed"], "basal_excess_pore_pressure": gs["basal_excess_pore_pressure"],
+                 "p_rel": gs["p_rel"], "solid_depth": gs["depth"], "fluid_depth": gw["depth"], "porosity": por}
         self.max_depth = np.maximum(self.max_depth, g["depth"])
         self.max_speed = np.maximum(self.max_speed, g["speed"])
         wet = g["depth"] > 1e-4
@@ -107,8 +120,17 @@ class Recorder:
         self.last_snap = snap
         if self.keep_frames:
             self.frames.append({"t": snap["t"], **{k: v.astype(np.float32) for k, v in g.items()}})
+        self.phase = phase
         fx, fd = self.reach(g["depth"])
         t = snap["t"]
+        extra = {}
+        if phase is not None:
+            for name, key, m in (("solid", "solid_depth", phase == 0), ("fluid", "fluid_depth", phase == 1)):
+                pfx, pfd = self.reach(g[key])
+                extra[f"{name}_front_x"] = pfx
+                extra[f"{name}_front_distance"] = pfd
+                extra[f"{name}_volume_m3"] = float(snap["M"][act & m].sum())
+            self.last_phase = {"solid": g["solid_depth"], "fluid": g["fluid_depth"], "porosity": g["porosity"]}
         if self.rows and math.isfinite(fd) and math.isfinite(self.rows[-1]["front_distance"]) \
                 and t > self.rows[-1]["t"]:
             fs = (fd - self.rows[-1]["front_distance"]) / (t - self.rows[-1]["t"])
@@ -130,11 +152,13 @@ class Recorder:
             "max_basal_excess_pa": float(snap["pb"][act].max()) if act.any() else 0.0,
             "mean_p_rel": float((M[act] * snap["p_rel"][act]).sum() / vol) if vol > 0 else 0.0,
             "kinetic_energy_j": snap["ke"],
+            **extra,
         })
         if self.dim == 1:
             self.profiles.append({"t": t, "x": snap["x"][:, 0].copy(), "h": h.copy(),
                                   "speed": sp.copy(), "pb": snap["pb"].copy(),
-                                  "p_column": snap.get("p_column")})
+                                  "p_column": snap.get("p_column"),
+                                  "phase": None if phase is None else phase.copy()})
 
     # ------------------------------------------------------------------ end of run
     def reach(self, depth: np.ndarray) -> tuple[float, float]:
@@ -163,9 +187,9 @@ class Recorder:
             dist = np.hypot(X - self.origin[0], Y - self.origin[1])
         return float(X.max()), float(dist.max())
 
-    def runout(self) -> tuple[float, float]:
+    def runout(self, key: str = "depth") -> tuple[float, float]:
         """Runout (straight-line distance from the origin to the farthest deposited cell), front x."""
-        dep = self.last["depth"]
+        dep = self.last[key]
         if self.dim == 1:
             fx, fd = self.reach(dep)
             return (max(fd, 0.0) if math.isfinite(fd) else 0.0), fx

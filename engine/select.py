@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from engine.config import Scenario
 
 
@@ -21,8 +23,41 @@ def choose_pore_pressure(scn: Scenario, has_permeable: bool) -> tuple[str, str]:
     return "cosine", "no permeable zone: the single quarter-cosine mode (eq. 4.63) suffices"
 
 
-def choose_phases(scn: Scenario) -> tuple[int, str]:
+def relaxation_time(scn: Scenario) -> float | None:
+    """Drag relaxation time tau = 1 / (C (1/((1-n) rho_s) + 1/(n rho_w))) at the release porosity."""
+    from engine.interaction import DRAG_LAWS, drag_coeff, pack_params
+
+    if scn.model.interaction is None:
+        return None
+    n = 1.0 - scn.release.solid_fraction
+    if not 0 < n < 1:
+        return None
+    law = DRAG_LAWS[scn.model.interaction["law"]]
+    p = pack_params(law.params.model_validate(scn.model.interaction), scn.material.rho_s,
+                    scn.material.rho_w, scn.material.g)
+    C = float(drag_coeff(law.law_id, n, p))
+    rs, rw = scn.material.rho_s, scn.material.rho_w
+    return 1.0 / (C * (1.0 / ((1 - n) * rs) + 1.0 / (n * rw)))
+
+
+def propagation_time(scn: Scenario, length: float, depth: float) -> float:
+    """Time for a gravity wave to cross the release, L / sqrt(g h) (capped by end_time)."""
+    c = math.sqrt(scn.material.g * max(depth, 1e-6))
+    return min(length / c, scn.scenario.end_time)
+
+
+def choose_phases(scn: Scenario, length: float = 1.0, depth: float = 1.0) -> tuple[int, str]:
     ph = scn.model.phases
     if ph != "auto":
         return int(ph), f"{ph} phase(s) requested"
-    return 1, "no free fluid: one-phase mixture"
+    if scn.model.interaction is None:
+        return 1, "no drag law given: one-phase mixture"
+    if scn.release.fluid_depth > 0:
+        return 2, f"free fluid ({scn.release.fluid_depth:g} m over the release): two phases"
+    tau = relaxation_time(scn)
+    T = propagation_time(scn, length, depth)
+    if tau is not None and tau < 0.01 * T:
+        return 1, (f"no free fluid and drag relaxation time {tau:.3g} s << propagation time {T:.3g} s: "
+                   "the phases move together (one-phase mixture)")
+    return 2, (f"drag relaxation time {tau:.3g} s is not far below the propagation time {T:.3g} s: "
+               "two phases")

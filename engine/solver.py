@@ -54,6 +54,23 @@ class Physics:
     fd_scheme: int = 2
     fd_theta: float = 0.5
     drained: np.ndarray | None = None  # permeable-zone raster (ny, nx) of 0/1 on the terrain grid
+    # two-phase (phase 0 = solid, 1 = fluid); for one phase only row 0 is used
+    two_phase: bool = False
+    law_ids: np.ndarray | None = None  # (2,) basal law id per phase
+    params2: np.ndarray | None = None  # (2, K) basal law params per phase
+    rho_f: np.ndarray | None = None  # (2,) density dividing the friction force, per phase
+    rho_s: float = 2650.0
+    n0: float = 0.4  # release porosity (pore volume of the skeleton)
+    drag_law: int = -1
+    drag_params: np.ndarray | None = None
+
+    def laws(self):
+        if self.law_ids is None:
+            self.law_ids = np.array([self.law_id, self.law_id], np.int64)
+            p = self.law_params
+            self.params2 = np.ascontiguousarray(np.stack([p, p]))
+            self.rho_f = np.array([self.rho, self.rho])
+        return self.law_ids, self.params2, self.rho_f
 
 
 @dataclass
@@ -80,6 +97,8 @@ class Particles:
     pb: np.ndarray  # (N,) basal excess pore pressure (Pa)
     active: np.ndarray  # (N,) bool: False once a node leaves the terrain
     p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
+    phase: np.ndarray | None = None  # (N,) int8: 0 solid / mixture, 1 fluid (two-phase runs)
+    hmix_prev: np.ndarray | None = None
     Hsum: np.ndarray | None = None  # plain-summation depth of the last accepted evaluation
     Hsum_new: np.ndarray | None = None
 
@@ -104,9 +123,15 @@ class RunResult:
 # --------------------------------------------------------------------------- kernels
 @njit(parallel=True, fastmath=True, cache=True)
 def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
-                     law_id, params, rho, drained_grid,
+                     law_ids, params, rho_f, phase, buoy_H, rho_w, drained_grid,
                      gp, fg, f, hn, cos_t, speed, grad, gn, drained):
-    """Per node: terrain slope and curvature, normal gravity, gravity force, friction."""
+    """Per node: terrain slope and curvature, normal gravity, gravity force, friction.
+
+    The basal law of node i is ``law_ids[phase[i]]`` with ``params[phase[i]]``; the friction
+    deceleration is ``tau / (rho_f[phase] h)``. ``buoy_H`` is the (vertical) depth of pore
+    water whose hydrostatic pressure unloads the grain contacts (two-phase solid nodes;
+    zero otherwise): the law sees ``p_b + rho_w g_n buoy_H cos``.
+    """
     n = x.shape[0]
     ny = derivs.shape[1]
     nx = derivs.shape[2]
@@ -185,8 +210,10 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
                 dr = drained_grid[jy, jx] != 0
         drained[i] = dr
         if h > 1e-9:
-            tau = basal_tau(law_id, h, s, pb[i], lam / g, params)
-            f[i] = tau / (rho * h)
+            ph = phase[i]
+            pbe = pb[i] + rho_w * lam * buoy_H[i] * c
+            tau = basal_tau(law_ids[ph], h, s, pbe, lam / g, params[ph])
+            f[i] = tau / (rho_f[ph] * h)
         else:
             f[i] = 0.0
 
@@ -250,8 +277,29 @@ class _Eval:
         self.vrel = np.empty(n)
 
 
+_Z: dict = {}
+
+
+def _zeros(n):
+    a = _Z.get(("f", n))
+    if a is None:
+        a = _Z[("f", n)] = np.zeros(n)
+    return a
+
+
+def _zeros_i8(n):
+    a = _Z.get(("i", n))
+    if a is None:
+        a = _Z[("i", n)] = np.zeros(n, np.int8)
+    return a
+
+
 def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Numerics, pb):
     """One right-hand side at (x, v): returns (a, f, dHdt, H, eval-arrays)."""
+    if P.phase is not None:
+        from engine.twophase_solver import evaluate2
+
+        return evaluate2(P, x, v, H_prev, terrain, walls, phys, num, pb)
     n = x.shape[0]
     sup = SUPPORT[num.kernel_id]
     hsm = P.hsm
@@ -287,8 +335,10 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
     e = _Eval(n)
     d = terrain.derivs
     drained_grid = phys.drained if phys.drained is not None else np.zeros((1, 1), np.int8)
+    law_ids, params2, rho_f = phys.laws()
     terrain_friction(d, terrain.x0, terrain.y0, terrain.dx, terrain.dy, x, v, H, pb, active,
-                     phys.g, phys.curvature, phys.law_id, phys.law_params, phys.rho, drained_grid,
+                     phys.g, phys.curvature, law_ids, params2, rho_f, _zeros_i8(n), _zeros(n),
+                     phys.rho_w, drained_grid,
                      e.gp, e.fg, e.f, e.hn, e.cos, e.speed, e.grad, e.gn, e.drained)
     gp_all = np.concatenate((e.gp, e.gp[src])) if src.shape[0] else e.gp
     sph.pressure_forces(X, V, M, Hall, HS, gp_all, act, n, num.kernel_id, num.dim, num.alpha,
@@ -420,8 +470,27 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
             vn[:, 1] = 0.0
         if walls.shape[0]:
             sph.enforce_walls(x0, xn, vn, P.active, walls)
+        two = P.phase is not None
+        if two:
+            from engine.twophase_solver import drag_step
+
+            P.x, P.v = xn, vn
+            drag_step(P, e1, phys, num, dt)
+            xn, vn = P.x, P.v
         # pore pressure
-        if phys.pore_model == "cosine":
+        if two and phys.pore_model != "none":
+            # mixture depth change at the solid nodes over the step (lagged by one step)
+            hmix = e1.hmix * e1.cos
+            if P.hmix_prev is not None:
+                dHm = (e1.hmix - P.hmix_prev)
+            else:
+                dHm = np.zeros(P.n)
+            P.hmix_prev = e1.hmix.copy()
+            pbn = np.empty(P.n)
+            cosine_update(P.pb, hmix, dHm, e1.cos, e1.gp, phys.c_v, rho_prime, phys.rho_w,
+                          e1.drained, dt, pbn)
+            P.pb = np.where(P.phase == 0, pbn, 0.0)
+        elif phys.pore_model == "cosine":
             pbn = np.empty(P.n)
             cosine_update(P.pb, e1.hn, dH, e1.cos, e1.gp, phys.c_v, rho_prime, phys.rho_w,
                           e1.drained, dt, pbn)
@@ -487,4 +556,5 @@ def _snapshot(P: Particles, e: _Eval, t: float, ke: float) -> dict:
         "cos": e.cos.copy(),
         "ke": ke,
         "p_column": None if P.p is None else P.p.copy(),
+        "phase": None if P.phase is None else P.phase,
     }

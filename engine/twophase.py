@@ -1,0 +1,237 @@
+"""Two phases: solid and fluid SPH node sets (thesis 3.4-3.5, 4.5; MODEL.md section 4).
+
+Both node sets live in one particle array with ``phase`` 0 (solid) or 1 (fluid). At a node
+of one phase the other phase's depth, velocity and (for fluid nodes) basal excess pore
+pressure are interpolated from the other phase's nodes (soil-soil and soil-water
+interactions, Figure 4-3); then ``h = h_s + h_w`` and ``n = h_w / h``.
+
+Pressure per unit density of phase a (MODEL.md section 4, pressure convention ``g > 0``)::
+
+    P_s = 1/2 g_p h h_s - dp_w h n / rho_s        P_w = 1/2 g_p h h_w + dp_w h n / rho_w
+
+in the symmetric SPH form over the node's own phase, plus the interface term
+``(1/2 rho_w g_p h^2 + dp_w h) grad(n_a) / (rho_a h_a)`` with ``n_w = n``, ``n_s = 1 - n``.
+
+The interaction force ``R = C (v_w - v_s)`` per unit volume is applied after each step
+pairwise between a solid node i and a fluid node j with the coupling
+``K_ij = C(n_ij) h_ij A_i A_j W_ij`` (A = node plan area), exactly integrated over dt with
+the shared-inertia exponential::
+
+    J_ij = K_ij (v_j - v_i) (1 - exp(-lambda_ij dt)) / lambda_ij,
+    lambda_ij = K_i / m_i + K_j / m_j,  K_i = sum_j K_ij
+
+``J_ij`` acts on i and ``-J_ij`` on j, so momentum is exchanged equal and opposite to
+round-off; every node moves at most to its partners' mean (stable for any stiffness);
+and for uniform fields the relative velocity relaxes exactly as ``exp(-t/tau)``,
+``1/tau = C (1/((1-n) rho_s) + 1/(n rho_w))``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from engine.interaction import drag_coeff
+from engine.kernels import W, dWdr, support
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard,
+           start, index, xmin, ymin, size, ncx, ncy,
+           H_own, Hsum_own, H_oth, v_oth, pb_oth):
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        H_own[i] = 0.0
+        Hsum_own[i] = 0.0
+        H_oth[i] = 0.0
+        v_oth[i, 0] = 0.0
+        v_oth[i, 1] = 0.0
+        pb_oth[i] = 0.0
+        if not active[i]:
+            continue
+        xi = x[i, 0]
+        yi = x[i, 1]
+        hi = hsm[i]
+        ph = phase[i]
+        ix = int(math.floor((xi - xmin) / size))
+        iy = int(math.floor((yi - ymin) / size))
+        num = 0.0
+        den = 0.0
+        on = 0.0
+        ovx = 0.0
+        ovy = 0.0
+        opb = 0.0
+        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
+            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+                cc = cy * ncx + cx
+                for k in range(start[cc], start[cc + 1]):
+                    j = index[k]
+                    dx = xi - x[j, 0]
+                    dy = yi - x[j, 1]
+                    r2 = dx * dx + dy * dy
+                    hij = 0.5 * (hi + hsm[j])
+                    rs = sup * hij
+                    if r2 >= rs * rs:
+                        continue
+                    w = W(kernel_id, math.sqrt(r2), hij, dim)
+                    mw = M[j] * w
+                    if phase[j] == ph:
+                        num += mw
+                        den += inv_prev[j] * w
+                    else:
+                        on += mw
+                        ovx += mw * v[j, 0]
+                        ovy += mw * v[j, 1]
+                        opb += mw * pb[j]
+        Hsum_own[i] = num
+        H_own[i] = num / den if (shepard and den > 0.0) else num
+        H_oth[i] = on
+        if on > 0.0:
+            v_oth[i, 0] = ovx / on
+            v_oth[i, 1] = ovy / on
+            pb_oth[i] = opb / on
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha, cwave,
+            start, index, xmin, ymin, size, ncx, ncy, acc, dHdt, vrel, gradn):
+    """Own-phase symmetric pressure force with P/H^2 = Pd, viscosity, continuity, grad(n_a)."""
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        acc[i, 0] = 0.0
+        acc[i, 1] = 0.0
+        dHdt[i] = 0.0
+        vrel[i] = 0.0
+        gradn[i, 0] = 0.0
+        gradn[i, 1] = 0.0
+        if not active[i] or H[i] <= 0.0:
+            continue
+        xi = x[i, 0]
+        yi = x[i, 1]
+        ph = phase[i]
+        ix = int(math.floor((xi - xmin) / size))
+        iy = int(math.floor((yi - ymin) / size))
+        ax = 0.0
+        ay = 0.0
+        dh = 0.0
+        vr = 0.0
+        gnx = 0.0
+        gny = 0.0
+        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
+            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+                cc = cy * ncx + cx
+                for k in range(start[cc], start[cc + 1]):
+                    j = index[k]
+                    if j == i or phase[j] != ph or H[j] <= 0.0:
+                        continue
+                    dx = xi - x[j, 0]
+                    dy = yi - x[j, 1]
+                    r2 = dx * dx + dy * dy
+                    hij = 0.5 * (hsm[i] + hsm[j])
+                    if r2 >= (sup * hij) ** 2 or r2 == 0.0:
+                        continue
+                    r = math.sqrt(r2)
+                    dw = dWdr(kernel_id, r, hij, dim) / r
+                    gx = dw * dx
+                    gy = dw * dy
+                    dvx = v[i, 0] - v[j, 0]
+                    dvy = v[i, 1] - v[j, 1]
+                    term = Pd[i] + Pd[j]
+                    vdotr = dvx * dx + dvy * dy
+                    if vdotr < 0.0 and alpha > 0.0:
+                        mu = hij * vdotr / (r2 + 0.01 * hij * hij)
+                        term += -alpha * 0.5 * (cwave[i] + cwave[j]) * mu / (0.5 * (H[i] + H[j]))
+                    ax -= M[j] * term * gx
+                    ay -= M[j] * term * gy
+                    dh += M[j] * (dvx * gx + dvy * gy)
+                    aj = M[j] / H[j]
+                    gnx += aj * (na[j] - na[i]) * gx
+                    gny += aj * (na[j] - na[i]) * gy
+                    s2 = dvx * dvx + dvy * dvy
+                    if s2 > vr:
+                        vr = s2
+        acc[i, 0] = ax
+        acc[i, 1] = ay
+        dHdt[i] = dh
+        vrel[i] = math.sqrt(vr)
+        gradn[i, 0] = gnx
+        gradn[i, 1] = gny
+
+
+@njit(cache=True, inline="always")
+def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams):
+    dx = x[i, 0] - x[j, 0]
+    dy = x[i, 1] - x[j, 1]
+    r2 = dx * dx + dy * dy
+    hij = 0.5 * (hsm[i] + hsm[j])
+    if r2 >= (sup * hij) ** 2:
+        return 0.0
+    nn = 0.5 * (n[i] + n[j])
+    if nn < 1e-6:
+        nn = 1e-6
+    elif nn > 1.0 - 1e-6:
+        nn = 1.0 - 1e-6
+    C = drag_coeff(law_id, nn, dparams)
+    return C * 0.5 * (hmix[i] + hmix[j]) * A[i] * A[j] * W(kernel_id, math.sqrt(r2), hij, dim)
+
+
+@njit(parallel=True, fastmath=False, cache=True)
+def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams,
+                start, index, xmin, ymin, size, ncx, ncy, Ktot):
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        Ktot[i] = 0.0
+        if not active[i]:
+            continue
+        ix = int(math.floor((x[i, 0] - xmin) / size))
+        iy = int(math.floor((x[i, 1] - ymin) / size))
+        s = 0.0
+        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
+            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+                cc = cy * ncx + cx
+                for k in range(start[cc], start[cc + 1]):
+                    j = index[k]
+                    if j >= nreal or phase[j] == phase[i] or not active[j]:
+                        continue
+                    s += _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams)
+        Ktot[i] = s
+
+
+@njit(parallel=True, fastmath=False, cache=True)
+def drag_exchange(x, v, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id,
+                  dparams, Ktot, dt, start, index, xmin, ymin, size, ncx, ncy, dv, impulse):
+    """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check)."""
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        dv[i, 0] = 0.0
+        dv[i, 1] = 0.0
+        impulse[i, 0] = 0.0
+        impulse[i, 1] = 0.0
+        if not active[i] or Ktot[i] <= 0.0:
+            continue
+        ix = int(math.floor((x[i, 0] - xmin) / size))
+        iy = int(math.floor((x[i, 1] - ymin) / size))
+        jx = 0.0
+        jy = 0.0
+        li = Ktot[i] / mass[i]
+        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
+            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+                cc = cy * ncx + cx
+                for k in range(start[cc], start[cc + 1]):
+                    j = index[k]
+                    if j >= nreal or phase[j] == phase[i] or not active[j] or Ktot[j] <= 0.0:
+                        continue
+                    K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams)
+                    if K <= 0.0:
+                        continue
+                    lam = li + Ktot[j] / mass[j]
+                    z = lam * dt
+                    phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
+                    jx += K * (v[j, 0] - v[i, 0]) * phi
+                    jy += K * (v[j, 1] - v[i, 1]) * phi
+        impulse[i, 0] = jx
+        impulse[i, 1] = jy
+        dv[i, 0] = jx / mass[i]
+        dv[i, 1] = jy / mass[i]
