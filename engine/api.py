@@ -21,7 +21,7 @@ import numpy as np
 from engine import io
 from engine.config import Scenario, c_v_of, canonical_json, load_scenario  # noqa: F401 - re-export
 from engine.errors import ScenarioError
-from engine.kernels import KERNELS
+from engine.kernels import KERNELS, lattice_sum
 from engine.outputs import Recorder
 from engine.rheology import LAWS, pack_params
 from engine.scene import Scene, build_scene
@@ -31,7 +31,7 @@ from engine.solver import Cancelled, Numerics, Particles, Physics, simulate
 __all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario"]
 
 PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
-            "final_pore_pressure.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
+            "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
 
 
 def inspect(scn: Scenario, base_dir: Path | str | None = None) -> dict:
@@ -76,7 +76,8 @@ def prepare(scn: Scenario, scene: Scene):
     num = Numerics(dim=dim, kernel_id=KERNELS[nm.kernel], integrator=res["integrator"], cfl=res["cfl"],
                    alpha=nm.artificial_viscosity, shepard=nm.height == "shepard", smoothing=nm.smoothing,
                    stop_ke_fraction=nm.stop_ke_fraction, max_steps=nm.max_steps,
-                   hsm_max_factor=nm.smoothing_max_factor or (50.0 if dim == 1 else 2.0))
+                   hsm_max_factor=nm.smoothing_max_factor or (50.0 if dim == 1 else 2.0),
+                   kernel_scale=1.0 / lattice_sum(KERNELS[nm.kernel], dim, nm.smoothing_factor))
     N = scene.n
     cos = scene.h0 / scene.H0
     hsm0 = nm.smoothing_factor * scene.spacing
@@ -148,7 +149,7 @@ def simulate_scenario(scn: Scenario, base_dir=None, progress=None, keep_frames=T
     phys, num, P, choice = prepare(scn, scene)
     rec = Recorder(scene.terrain, scn.scenario.dimension, num.kernel_id, scene.origin,
                    scn.report.front_threshold, phys.rho_b, scn.terrain.kind is not None,
-                   keep_frames=keep_frames)
+                   keep_frames=keep_frames, kernel_scale=num.kernel_scale)
     end = scn.scenario.end_time
 
     def _prog(t, info):
@@ -233,6 +234,11 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
     fin = rec.last.get("basal_excess_pore_pressure", np.zeros(ter.z.shape))
     io.write_geotiff(folder / "final_pore_pressure.tif", np.where(dep > 1e-4, fin, nod), ter,
                      description="final basal excess pore pressure (Pa)")
+    io.write_geotiff(folder / "max_p_rel.tif", np.where(wet_max & np.isfinite(rec.max_prel), rec.max_prel, nod),
+                     ter, description="maximum relative basal excess pore pressure (-)")
+    fin_rel = rec.last.get("p_rel", np.zeros(ter.z.shape))
+    io.write_geotiff(folder / "final_p_rel.tif", np.where(dep > 1e-4, fin_rel, nod), ter,
+                     description="final relative basal excess pore pressure (-)")
     io.write_geotiff(folder / "erosion_depth.tif", np.zeros(ter.z.shape), ter, description="erosion depth (m)")
     if "solid_depth" in rec.last:
         io.write_geotiff(folder / "solid_depth.tif", rec.last["solid_depth"], ter, description="final solid depth (m)")

@@ -110,6 +110,7 @@ class ZonesSection(_Strict):
     permeable: str | list[Box] | None = Field(None, description="Where the base drains: a raster (non-zero = permeable) or boxes.")
     erodible_depth: str | list[Box] | None = Field(None, description="Erodible bed depth (m): a raster or boxes (thickness = depth).")
     walls: list[Wall] = Field(default_factory=list, description="Straight wall segments (1D: from[0] is the wall's x).")
+    obstacles: list[Box] = Field(default_factory=list, description="Plates or sills raising the terrain: boxes whose thickness is the height (m).")
 
 
 # --------------------------------------------------------------------------- [material]
@@ -221,7 +222,7 @@ class NumericsSection(_Strict):
     smoothing: Literal["constant", "monaghan", "benz"] = Field("monaghan", description="Smoothing length: constant, or variable with the depth (Monaghan eq. 4.77, default; Benz eq. 4.78-4.79).")
     smoothing_factor: float = Field(1.3, ge=0.8, le=3.0, description="h_sm / spacing (constant) or k of eq. 4.77.")
     smoothing_max_factor: float | None = Field(None, ge=1.0, le=100.0, description="Cap of a variable h_sm over its initial value (default 50 in 1D, 2 in 2D: the cell list grows with the largest h_sm).")
-    stop_ke_fraction: float = Field(0.01, ge=0.0, lt=1.0, description="Stop once kinetic energy < this fraction of its peak; 0 runs to end_time.")
+    stop_ke_fraction: float = Field(0.01, ge=0.0, lt=1.0, description="Stop once kinetic energy < this fraction of its peak and less than 1 % of the volume moves faster than 0.1 m/s; 0 runs to end_time.")
     artificial_viscosity: float = Field(0.3, ge=0.0, le=5.0, description="Monaghan artificial viscosity alpha (-).")
     height: Literal["shepard", "summation"] = Field("shepard", description="Depth by normalized (eq. 4.80) or plain summation (eq. 4.65).")
     max_steps: int = Field(2_000_000, gt=0, description="Hard cap on time steps.")

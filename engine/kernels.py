@@ -82,3 +82,19 @@ def W(kernel_id, r, h, dim):
 @njit(cache=True, inline="always")
 def dWdr(kernel_id, r, h, dim):
     return norm(kernel_id, h, dim) * dw_q(kernel_id, r / h) / h
+
+
+def lattice_sum(kernel_id: int, dim: int, factor: float) -> float:
+    """Sum of W over a regular lattice of unit spacing with h = factor (the discrete
+    partition of unity of the initial node lattice; 1 for an exact quadrature)."""
+    import numpy as np
+
+    sup = SUPPORT[kernel_id] * factor
+    k = int(math.ceil(sup)) + 1
+    r = np.arange(-k, k + 1, dtype=np.float64)
+    if dim == 1:
+        d = np.abs(r)
+    else:
+        X, Y = np.meshgrid(r, r)
+        d = np.hypot(X, Y).ravel()
+    return float(sum(W(kernel_id, float(q), factor, dim) for q in d))

@@ -103,10 +103,32 @@ def count_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, out):
 
 
 @njit(cache=True)
+def _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, out):
+    # serial twin of count_pairs: a cached serial function calling a cached parallel one
+    # can crash numba 0.68 when the caches were written by different processes
+    for i in range(nq):
+        ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
+        c = 0
+        r2 = radius[i] * radius[i]
+        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
+            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+                cc = cy * ncx + cx
+                for k in range(start[cc], start[cc + 1]):
+                    j = index[k]
+                    if j == i:
+                        continue
+                    dx = x[i, 0] - x[j, 0]
+                    dy = x[i, 1] - x[j, 1]
+                    if dx * dx + dy * dy < r2:
+                        c += 1
+        out[i] = c
+
+
+@njit(cache=True)
 def list_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy):
     """All (i, j), i < nq, j != i, |x_i - x_j| < radius[i], as an (M, 2) array."""
     counts = np.zeros(nq, np.int64)
-    count_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, counts)
+    _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, counts)
     out = np.empty((counts.sum(), 2), np.int64)
     p = 0
     for i in range(nq):

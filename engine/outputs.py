@@ -20,7 +20,8 @@ class Recorder:
     """Accumulates what the output files need, from the solver's ``on_output`` snapshots."""
 
     def __init__(self, ter: Terrain, dim: int, kernel_id: int, origin, threshold: float,
-                 rho_b: float, generated: bool, keep_frames: bool = True):
+                 rho_b: float, generated: bool, keep_frames: bool = True, kernel_scale: float = 1.0):
+        self.kernel_scale = kernel_scale
         self.ter = ter
         self.dim = dim
         self.kernel_id = kernel_id
@@ -33,6 +34,7 @@ class Recorder:
         self.max_depth = np.zeros(shape)
         self.max_speed = np.zeros(shape)
         self.max_pb = np.full(shape, -np.inf)
+        self.max_prel = np.full(shape, -np.inf)
         self.last: dict = {}
         self.frames: list[dict] = []
         self.rows: list[dict] = []
@@ -74,7 +76,7 @@ class Recorder:
         qx = q.copy()
         sph.interpolate(qx, q.shape[0], x, snap["M"][act], hsm, vals, self.kernel_id, self.dim,
                         *cl.unpack(), s, w)
-        H = w  # sum_j M_j W  (vertical depth)
+        H = w * self.kernel_scale  # sum_j M_j W  (vertical depth), lattice-normalized
         shp = QX.shape
         sl = (slice(iy0, iy1 + 1), slice(ix0, ix1 + 1))
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -116,6 +118,7 @@ class Recorder:
         self.max_speed = np.maximum(self.max_speed, g["speed"])
         wet = g["depth"] > 1e-4
         self.max_pb = np.where(wet, np.maximum(self.max_pb, g["basal_excess_pore_pressure"]), self.max_pb)
+        self.max_prel = np.where(wet, np.maximum(self.max_prel, g["p_rel"]), self.max_prel)
         self.last = g
         self.last_snap = snap
         if self.keep_frames:

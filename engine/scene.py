@@ -77,6 +77,8 @@ def _zone(value, ter: Terrain, base, field: str, dim: int) -> np.ndarray | None:
         return None
     if isinstance(value, str):
         g = io.read_to_grid(_path(base, value), ter, field, resampling="nearest")
+        if not (g != 0).any():
+            raise InputRasterError("the zone raster does not overlap the DTM (or is all zero)", field=field)
     else:
         g = _boxes_grid(value, ter, dim)
         x0, x1, y0, y1 = ter.extent()
@@ -90,6 +92,15 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     base = Path(base) if base is not None else None
     dim = scn.scenario.dimension
     ter = load_terrain(scn, base)
+    if scn.zones.obstacles:
+        x0, x1, y0, y1 = ter.extent()
+        for k, b in enumerate(scn.zones.obstacles):
+            if b.x[1] < x0 or b.x[0] > x1 or (dim == 2 and (b.y[1] < y0 or b.y[0] > y1)):
+                raise ScenarioError("obstacle lies outside the DTM", field=f"zones.obstacles.{k}")
+            if not b.thickness > 0:
+                raise ScenarioError("obstacle height (thickness) must be > 0", field=f"zones.obstacles.{k}.thickness")
+        ter.z = ter.z + _boxes_grid(scn.zones.obstacles, ter, dim)
+        ter.update_derivatives()
     r = scn.release
     # --- release thickness
     if r.box is not None:

@@ -85,6 +85,7 @@ class Numerics:
     hsm_max_factor: float = 50.0
     stop_ke_fraction: float = 0.01
     max_steps: int = 2_000_000
+    kernel_scale: float = 1.0  # 1 / (lattice sum of the kernel at the initial spacing)
 
 
 @dataclass
@@ -99,6 +100,7 @@ class Particles:
     p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
     phase: np.ndarray | None = None  # (N,) int8: 0 solid / mixture, 1 fluid (two-phase runs)
     hmix_prev: np.ndarray | None = None
+    por_prev: np.ndarray | None = None
     Hsum: np.ndarray | None = None  # plain-summation depth of the last accepted evaluation
     Hsum_new: np.ndarray | None = None
 
@@ -327,7 +329,8 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
     inv_all = np.concatenate((inv, inv[src])) if src.shape[0] else inv
     Hall = np.empty(X.shape[0])
     Hsum = np.empty(n)
-    sph.depth(X, M, inv_all, HS, act, n, num.kernel_id, num.dim, num.shepard, *cells, Hall[:n], Hsum)
+    sph.depth(X, M, inv_all, HS, act, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
+              *cells, Hall[:n], Hsum)
     if src.shape[0]:
         Hall[n:] = Hall[src]
     P.Hsum_new = Hsum
@@ -410,8 +413,11 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
         # stop?
         if t >= end_time - 1e-12 * max(1.0, end_time):
             break
+        moving = P.active & (e1.speed > 0.1)
+        vol_act = float(P.M[P.active].sum())
+        frac_moving = float(P.M[moving].sum()) / vol_act if vol_act > 0 else 0.0
         if num.stop_ke_fraction > 0 and peak_ke > 0 and ke < num.stop_ke_fraction * peak_ke \
-                and t > 2 * output_interval:
+                and frac_moving < 0.01 and t > 2 * output_interval:
             stopped_at = t
             if on_output is not None and history[-1]["t"] != t:
                 on_output(_snapshot(P, e1, t, ke))
@@ -486,10 +492,22 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
             else:
                 dHm = np.zeros(P.n)
             P.hmix_prev = e1.hmix.copy()
-            pbn = np.empty(P.n)
-            cosine_update(P.pb, hmix, dHm, e1.cos, e1.gp, phys.c_v, rho_prime, phys.rho_w,
-                          e1.drained, dt, pbn)
-            P.pb = np.where(P.phase == 0, pbn, 0.0)
+            if phys.pore_model == "fd":
+                por_prev = P.por_prev if P.por_prev is not None else e1.por
+                P.por_prev = e1.por.copy()
+                h_old = np.maximum(hmix - dHm * e1.cos, 0.0)
+                pn = np.empty_like(P.p)
+                fd_column.fd_step(P.p, h_old, hmix, np.clip(por_prev, 0, 0.999), np.clip(e1.por, 0, 0.999),
+                                  np.full(P.n, phys.c_v), np.full(P.n, phys.E_m), rho_prime * e1.gn,
+                                  phys.rho_w * e1.gn, e1.drained, dt, phys.fd_scheme, phys.fd_theta, pn)
+                pn[P.phase != 0] = 0.0
+                P.p = pn
+                P.pb = pn[:, 0].copy()
+            else:
+                pbn = np.empty(P.n)
+                cosine_update(P.pb, hmix, dHm, e1.cos, e1.gp, phys.c_v, rho_prime, phys.rho_w,
+                              e1.drained, dt, pbn)
+                P.pb = np.where(P.phase == 0, pbn, 0.0)
         elif phys.pore_model == "cosine":
             pbn = np.empty(P.n)
             cosine_update(P.pb, e1.hn, dH, e1.cos, e1.gp, phys.c_v, rho_prime, phys.rho_w,

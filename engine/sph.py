@@ -19,10 +19,11 @@ from engine.kernels import W, dWdr, support
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard,
+def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale,
           start, index, xmin, ymin, size, ncx, ncy, out, out_sum):
     """out = sum_j M_j W_ij / sum_j inv_prev_j W_ij (Shepard, eq. 4.80) or the plain sum
-    (eq. 4.65); out_sum always receives the plain sum. inv_prev_j = M_j / H_j of the
+    (eq. 4.65) times ``scale``; out_sum always receives the plain sum times ``scale``
+    (``scale`` = 1 / the kernel's lattice sum, so a uniform layer reads its true depth). inv_prev_j = M_j / H_j of the
     previous plain summation (the partition-of-unity weights)."""
     sup = support(kernel_id)
     for i in prange(nreal):
@@ -51,11 +52,11 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard,
                         w = W(kernel_id, math.sqrt(r2), hij, dim)
                         num += M[j] * w
                         den += inv_prev[j] * w
-        out_sum[i] = num
+        out_sum[i] = num * scale
         if shepard and den > 0.0:
             out[i] = num / den
         else:
-            out[i] = num
+            out[i] = num * scale
 
 
 @njit(parallel=True, fastmath=True, cache=True)

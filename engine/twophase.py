@@ -38,7 +38,7 @@ from engine.kernels import W, dWdr, support
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard,
+def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard, scale,
            start, index, xmin, ymin, size, ncx, ncy,
            H_own, Hsum_own, H_oth, v_oth, pb_oth):
     sup = support(kernel_id)
@@ -85,9 +85,9 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
                         ovx += mw * v[j, 0]
                         ovy += mw * v[j, 1]
                         opb += mw * pb[j]
-        Hsum_own[i] = num
-        H_own[i] = num / den if (shepard and den > 0.0) else num
-        H_oth[i] = on
+        Hsum_own[i] = num * scale
+        H_own[i] = num / den if (shepard and den > 0.0) else num * scale
+        H_oth[i] = on * scale
         if on > 0.0:
             v_oth[i, 0] = ovx / on
             v_oth[i, 1] = ovy / on

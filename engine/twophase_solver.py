@@ -44,7 +44,7 @@ def evaluate2(P, x, v, H_prev, terrain, walls, phys, num, pb):
     H_oth = np.empty(n)
     v_oth = np.empty((n, 2))
     pb_oth = np.empty(n)
-    twophase.depth2(X, V, M, INV, HS, PH, PB, act, n, num.kernel_id, num.dim, num.shepard, *cells,
+    twophase.depth2(X, V, M, INV, HS, PH, PB, act, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale, *cells,
                     H_own, Hsum, H_oth, v_oth, pb_oth)
     P.Hsum_new = Hsum
     solid = P.phase == 0

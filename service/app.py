@@ -1,0 +1,158 @@
+"""The FastAPI app: ``create_app(settings)`` (nothing is configured at import).
+
+``uvicorn --factory service.app:app_from_env`` builds it from the environment.
+"""
+
+from __future__ import annotations
+
+import logging
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from service import errors
+from service.auth import KeyRing
+from service.errors import PayloadTooLarge, body
+from worker.settings import Settings
+from worker.store import JobStore
+
+log = logging.getLogger("runout.api")
+VERSION = "1.0.0"
+
+
+@dataclass
+class Context:
+    settings: Settings
+    store: JobStore
+    keys: KeyRing
+    dispatcher: Any
+    schedules: Any
+
+
+class BodyLimit:
+    """ASGI middleware: refuse request bodies above ``limit`` bytes with 413."""
+
+    def __init__(self, app: Any, limit: int):
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        msg = f"request body exceeds the limit RUNOUT_MAX_UPLOAD_MB = {self.limit / 2**20:g} MB"
+        for k, v in scope.get("headers", []):
+            if k == b"content-length" and v.isdigit() and int(v) > self.limit:
+                resp = JSONResponse(body("body", msg, "limit_exceeded"), status_code=413)
+                return await resp(scope, receive, send)
+        seen = 0
+
+        async def counted() -> dict:
+            nonlocal seen
+            m = await receive()
+            if m["type"] == "http.request":
+                seen += len(m.get("body", b""))
+                if seen > self.limit:
+                    raise _TooLarge(msg)
+            return m
+
+        try:
+            await self.app(scope, counted, send)
+        except _TooLarge:
+            resp = JSONResponse(body("body", msg, "limit_exceeded"), status_code=413)
+            await resp(scope, receive, send)
+
+
+class _TooLarge(Exception):
+    pass
+
+
+def _components(settings: Settings, store: JobStore) -> tuple[Any, Any]:
+    if settings.local:
+        from worker.local import LocalDispatcher
+        from worker.schedules import FileScheduleStore
+
+        dispatcher = LocalDispatcher(settings, store)
+        schedules = FileScheduleStore(store.root)
+        dispatcher.start_ticker(schedules, settings.beat_tick_s)
+        return dispatcher, schedules
+    from worker.app import make_celery
+    from worker.dispatch import CeleryDispatcher
+    from worker.schedules import RedisScheduleStore
+
+    return CeleryDispatcher(make_celery(settings), settings.queue), RedisScheduleStore(settings.redis_url)
+
+
+def create_app(settings: Settings | None = None, dispatcher: Any = None, schedules: Any = None) -> FastAPI:
+    """Build the API. ``dispatcher``/``schedules`` default to Celery + Redis (or local threads)."""
+    settings = settings or Settings()
+    store = JobStore(settings.job_store).ensure()
+    store.sweep_staging()
+    keys = KeyRing.parse(settings.api_keys)
+    if not len(keys):
+        log.warning("RUNOUT_API_KEYS is not set: every request will be refused")
+    if dispatcher is None or schedules is None:
+        d, s = _components(settings, store)
+        dispatcher, schedules = dispatcher or d, schedules or s
+    ctx = Context(settings, store, keys, dispatcher, schedules)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        yield
+        try:
+            ctx.dispatcher.close()
+        except Exception:
+            pass
+
+    app = FastAPI(
+        title="runout hazard service",
+        version=VERSION,
+        description="Debris-flow runout jobs, ensembles and schedules (SPH-FD engine). "
+        "Every request needs an API key: `Authorization: Bearer <key>` or `X-API-Key: <key>`.",
+        docs_url="/docs",
+        openapi_url="/openapi.json",
+        lifespan=lifespan,
+    )
+    app.state.ctx = ctx
+    errors.install(app)
+    app.add_middleware(BodyLimit, limit=int(settings.max_upload_mb * 2**20))
+
+    from service.routes_ensembles import router as ensembles
+    from service.routes_jobs import router as jobs
+
+    app.include_router(jobs)
+    app.include_router(ensembles)
+
+    @app.get("/healthz", tags=["health"], summary="Liveness")
+    def healthz() -> dict:
+        return {"status": "ok", "version": VERSION}
+
+    @app.get("/readyz", tags=["health"], summary="Readiness: Redis answers and a worker consumes")
+    def readyz(request: Request) -> JSONResponse:
+        c = request.app.state.ctx
+        redis_ok, workers = False, 0
+        try:
+            redis_ok = bool(c.schedules.ping())
+        except Exception:
+            redis_ok = False
+        if redis_ok:
+            try:
+                workers = int(c.dispatcher.workers())
+            except Exception:
+                workers = 0
+        ready = redis_ok and workers > 0
+        return JSONResponse({"ready": ready, "redis": None if c.settings.local else redis_ok, "workers": workers,
+                             "mode": "local" if c.settings.local else "celery"},
+                            status_code=200 if ready else 503)
+
+    return app
+
+
+def app_from_env() -> FastAPI:
+    """Factory for ``uvicorn --factory``: settings from the environment."""
+    return create_app(Settings())
+
+
+__all__ = ["create_app", "app_from_env", "PayloadTooLarge"]

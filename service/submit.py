@@ -1,0 +1,240 @@
+"""Accepting a job: save the uploads, validate everything, hash, publish, queue.
+
+Uploads are written into a staging folder of the store (``tmp/<uuid>/inputs``); the scenario's
+input paths are set to them; the engine validates the scenario (``load_scenario``) and the
+rasters (``api.inspect``); the limits are checked; then the folder is renamed to
+``jobs/<id>`` in one step and the task is queued by name. A refused job leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from engine.errors import RunoutError
+from service.errors import (
+    ApiError,
+    LimitExceeded,
+    PayloadTooLarge,
+    Unavailable,
+    Unprocessable,
+    from_domain,
+)
+from worker.settings import Settings
+from worker.store import (
+    TERMINAL,
+    JobStore,
+    new_job_record,
+    remove_tree,
+    reset_job,
+    run_id_of,
+    scoped_id,
+    write_json_atomic,
+)
+
+log = logging.getLogger("runout.api")
+
+# multipart part -> (file name in inputs/, scenario path)
+PARTS = {
+    "dtm": ("dtm.tif", ("terrain", "dtm")),
+    "release": ("release.tif", ("release", "raster")),
+    "permeable": ("permeable.tif", ("zones", "permeable")),
+    "erodible": ("erodible.tif", ("zones", "erodible_depth")),
+}
+PATH_KEYS = [("terrain", "dtm"), ("release", "raster"), ("release", "polygon"), ("zones", "permeable"),
+             ("zones", "erodible_depth")]
+# engine field -> multipart part, for errors about an input file
+FIELD_TO_PART = {"terrain.dtm": "dtm", "release.raster": "release", "release.polygon": "release",
+                 "release": "release", "zones.permeable": "permeable", "zones.erodible_depth": "erodible"}
+
+TIFF_MAGIC = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+
+
+@dataclass
+class Upload:
+    part: str
+    filename: str | None
+    file: IO[bytes]
+
+
+def _kind(head: bytes) -> str:
+    if head[:4] in TIFF_MAGIC:
+        return "tiff"
+    if head.lstrip()[:1] == b"{":
+        return "json"
+    return "other"
+
+
+def _save(up: Upload, dest: Path, limit_bytes: int) -> dict:
+    h = hashlib.sha256()
+    size = 0
+    with open(dest, "wb") as out:
+        while chunk := up.file.read(1 << 20):
+            size += len(chunk)
+            if size > limit_bytes:
+                raise PayloadTooLarge(f"upload exceeds the limit RUNOUT_MAX_UPLOAD_MB = {limit_bytes / 2**20:g} MB",
+                                      field=up.part)
+            h.update(chunk)
+            out.write(chunk)
+    if size == 0:
+        raise Unprocessable("empty file", field=up.part, type_="input_raster_error")
+    return {"file": f"inputs/{dest.name}", "sha256": h.hexdigest(), "bytes": size, "filename": up.filename}
+
+
+def parse_scenario(text: str) -> dict:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise Unprocessable(f"not valid JSON: {e.msg} at line {e.lineno} column {e.colno}", field="scenario") from None
+    if not isinstance(data, dict):
+        raise Unprocessable("must be a JSON object (the scenario schema without file paths)", field="scenario")
+    for sec, key in PATH_KEYS:
+        if isinstance(data.get(sec), dict) and isinstance(data[sec].get(key), str):
+            raise Unprocessable("file paths are set from the uploaded parts; leave this key out",
+                                field=f"{sec}.{key}")
+    return data
+
+
+def _release_geojson(path: Path, scenario: dict) -> None:
+    try:
+        gj = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise Unprocessable(f"not valid GeoJSON: {e}", field="release", type_="input_raster_error") from None
+    if not isinstance(gj, dict) or gj.get("type") not in ("FeatureCollection", "Feature", "Polygon", "MultiPolygon"):
+        raise Unprocessable("GeoJSON must be a FeatureCollection, Feature, Polygon or MultiPolygon",
+                            field="release", type_="input_raster_error")
+    feats = gj.get("features", [gj] if gj.get("type") == "Feature" else [])
+    rel = scenario.setdefault("release", {})
+    if rel.get("thickness") is None:
+        th = [((f or {}).get("properties") or {}).get("thickness") for f in feats]
+        if not th or any(not isinstance(t, (int, float)) for t in th):
+            raise Unprocessable("give release.thickness in the scenario or a numeric 'thickness' property on every feature",
+                                field="release.thickness")
+        if len(set(th)) == 1:
+            rel["thickness"] = float(th[0])
+
+
+def _engine(fn: Any, *args: Any) -> Any:
+    """Call the engine; its domain errors become 4xx naming the field, anything else a 422 on the inputs."""
+    try:
+        return fn(*args)
+    except RunoutError as e:
+        err = from_domain(e)
+        if e.field in FIELD_TO_PART and type(e).__name__ == "InputRasterError":
+            err.field = FIELD_TO_PART[e.field]
+        raise err from None
+    except ApiError:
+        raise
+    except Exception as e:  # unreadable input the engine did not classify: still the client's input
+        log.warning("engine refused the inputs with %s: %s", type(e).__name__, e)
+        raise Unprocessable(f"could not read the inputs: {type(e).__name__}: {e}", field="inputs",
+                            type_="input_raster_error") from None
+
+
+def check_limits(settings: Settings, scn: Any, info: dict) -> None:
+    if scn.scenario.end_time > settings.max_end_time_s:
+        raise LimitExceeded(f"end time {scn.scenario.end_time:g} s exceeds the limit RUNOUT_MAX_END_TIME_S = "
+                            f"{settings.max_end_time_s:g} s", field="scenario.end_time")
+    cells = info.get("n_cells")
+    if isinstance(cells, int) and cells > settings.max_cells:
+        raise LimitExceeded(f"the DTM has {cells} cells, above the limit RUNOUT_MAX_CELLS = {settings.max_cells}",
+                            field="dtm", status=413)
+    n = info.get("n_particles")
+    if isinstance(n, int) and n > settings.max_particles:
+        raise LimitExceeded(f"the release gives {n} particles, above the limit RUNOUT_MAX_PARTICLES = "
+                            f"{settings.max_particles}", field="numerics")
+    crs = info.get("crs", "present")
+    if not crs:
+        raise Unprocessable("the DTM has no CRS; give a GeoTIFF in a projected CRS", field="dtm",
+                            type_="input_raster_error")
+    if info.get("crs_is_projected", info.get("projected", True)) is False:
+        raise Unprocessable(f"the DTM's CRS {crs} is not projected (metres needed)", field="dtm",
+                            type_="input_raster_error")
+
+
+def inspect_scenario(settings: Settings, scn: Any, base_dir: Path) -> dict:
+    from engine import api
+
+    info = _engine(api.inspect, scn, base_dir) or {}
+    check_limits(settings, scn, info)
+    return info
+
+
+def canonical(scn: Any) -> str:
+    from engine import config
+
+    fn = getattr(config, "canonical_json", None)
+    if fn is None:
+        from engine import api
+
+        fn = api.canonical_json
+    return fn(scn)
+
+
+def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str, uploads: list[Upload],
+               scenario_text: str, rerun: bool = False) -> tuple[dict, bool]:
+    """Validate, store and queue a job. Returns (record, queued now)."""
+    from engine.config import load_scenario
+
+    raw = parse_scenario(scenario_text)
+    limit = int(settings.max_upload_mb * 2**20)
+    stage = store.new_staging()
+    try:
+        (stage / "inputs").mkdir()
+        inputs: dict[str, dict] = {}
+        for up in uploads:
+            name, (sec, key) = PARTS[up.part]
+            head = up.file.read(8)
+            up.file.seek(0)
+            kind = _kind(head)
+            if up.part == "release" and kind == "json":
+                name, key = "release.geojson", "polygon"
+            elif kind != "tiff":
+                what = "a GeoTIFF or GeoJSON" if up.part == "release" else "a GeoTIFF"
+                raise Unprocessable(f"not {what} (file starts with {head[:4]!r})", field=up.part,
+                                    type_="input_raster_error")
+            inputs[up.part] = _save(up, stage / "inputs" / name, limit)
+            if not isinstance(raw.get(sec, {}), dict):
+                raise Unprocessable("must be a table", field=sec)
+            raw.setdefault(sec, {})[key] = f"inputs/{name}"
+            if key == "polygon":
+                _release_geojson(stage / "inputs" / name, raw)
+        scn = _engine(load_scenario, raw, stage)
+        info = inspect_scenario(settings, scn, stage)
+        run_id = run_id_of(canonical(scn), {k: v["sha256"] for k, v in inputs.items()})
+        job_id = scoped_id("job", office, run_id)
+        existing = store.read_job(job_id)
+        if existing is not None:
+            return _existing(store, dispatcher, existing, rerun)
+        task_id = uuid.uuid4().hex
+        rec = new_job_record(job_id, office, run_id, inputs, task_id, kind="job",
+                             n_particles=info.get("n_particles"), n_cells=info.get("n_cells"),
+                             crs=info.get("crs"), dimension=info.get("dimension"), model=info.get("model"))
+        write_json_atomic(stage / "scenario.json", raw)
+        write_json_atomic(stage / "job.json", rec)
+        if not store.publish(stage, store.job_dir(job_id)):  # an identical submission won the race
+            return _existing(store, dispatcher, store.read_job(job_id) or rec, rerun)
+    finally:
+        remove_tree(stage)
+    try:
+        dispatcher.submit_job(job_id, task_id)
+    except Exception as e:
+        remove_tree(store.job_dir(job_id))
+        log.error("queueing job %s failed: %s", job_id, e)
+        raise Unavailable(f"the queue is not reachable: {type(e).__name__}", field=None) from None
+    return rec, True
+
+
+def _existing(store: JobStore, dispatcher: Any, rec: dict, rerun: bool) -> tuple[dict, bool]:
+    if not rerun or rec["status"] not in TERMINAL:
+        return rec, False
+    task_id = uuid.uuid4().hex
+    remove_tree(store.job_dir(rec["id"]) / "outputs")
+    rec = store.update_job(rec["id"], lambda r: reset_job(r, task_id))
+    dispatcher.submit_job(rec["id"], task_id)
+    return rec, True

@@ -1,0 +1,88 @@
+"""JSON views of job and ensemble records (what the API answers)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+PRODUCTS = {
+    "deposit_depth.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
+    "max_depth.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
+    "max_speed.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
+    "max_pore_pressure.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
+    "final_pore_pressure.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
+    "erosion_depth.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
+    "summary.json": "application/json",
+    "timeseries.csv": "text/csv",
+    "snapshots.nc": "application/x-netcdf",
+    "quicklook.png": "image/png",
+}
+
+
+def media_type(name: str) -> str:
+    if name in PRODUCTS:
+        return PRODUCTS[name]
+    if name.endswith(".tif"):
+        return "image/tiff; application=geotiff"
+    if name.endswith(".json"):
+        return "application/json"
+    return "application/octet-stream"
+
+
+def job_view(rec: dict) -> dict[str, Any]:
+    jid = rec["id"]
+    links = [{"href": f"/v1/jobs/{jid}", "rel": "self", "type": "application/json"}]
+    if rec["status"] == "successful":
+        links.append({"href": f"/v1/jobs/{jid}/results", "rel": "results", "type": "application/json"})
+    if rec.get("ensemble"):
+        links.append({"href": f"/v1/ensembles/{rec['ensemble']}", "rel": "up", "type": "application/json"})
+    return {
+        "id": jid,
+        "jobID": jid,
+        "type": "process",
+        "processID": "runout",
+        "kind": rec.get("kind", "job"),
+        "status": rec["status"],
+        "message": rec.get("message"),
+        "progress": rec.get("progress", 0.0),
+        "sim_time_s": rec.get("sim_time_s"),
+        "created": rec.get("created"),
+        "started": rec.get("started"),
+        "finished": rec.get("finished"),
+        "updated": rec.get("updated"),
+        "run_id": rec.get("run_id"),
+        "attempts": rec.get("attempts", 0),
+        "worker": rec.get("worker"),
+        "model": rec.get("model"),
+        "timings": rec.get("timings"),
+        "summary": rec.get("summary"),
+        "n_particles": rec.get("n_particles"),
+        "n_cells": rec.get("n_cells"),
+        "ensemble": rec.get("ensemble"),
+        "params": rec.get("params"),
+        "error": rec.get("error"),
+        "links": links,
+    }
+
+
+def ensemble_view(ens: dict, state: dict) -> dict[str, Any]:
+    eid = ens["id"]
+    products = [{"name": n, "href": f"/v1/ensembles/{eid}/results/{n}", "type": media_type(n)}
+                for n in ens.get("products", [])] if ens["status"] == "successful" else []
+    members = [dict(m, href=f"/v1/jobs/{m['id']}") for m in state["members"]]
+    return {
+        "id": eid,
+        "status": state["status"],
+        "message": ens.get("message"),
+        "progress": state["progress"],
+        "counts": state["counts"],
+        "base_job": ens["base_job"],
+        "spec": ens["spec"],
+        "seed": ens.get("seed"),
+        "schedule": ens.get("schedule"),
+        "created": ens.get("created"),
+        "finished": ens.get("finished"),
+        "error": ens.get("error"),
+        "members": members,
+        "products": products,
+        "links": [{"href": f"/v1/ensembles/{eid}", "rel": "self", "type": "application/json"}],
+    }

@@ -1,0 +1,120 @@
+"""Fixtures of the service tests: a real Redis, real Celery worker processes, a real uvicorn.
+
+Everything runs against Redis DB 15 (flushed at the start) and a temporary job store.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from svc_procs import ROOT, Proc, Workers
+
+REDIS_URL = "redis://127.0.0.1:6379/15"
+KEYS = {"north": "key-north-0123", "south": "key-south-4567"}
+VISIBILITY_S = 15
+
+
+def _redis_ping() -> bool:
+    import redis
+
+    try:
+        return bool(redis.Redis.from_url(REDIS_URL, socket_connect_timeout=1).ping())
+    except Exception:
+        return False
+
+
+@pytest.fixture(scope="session")
+def redis_server():
+    """Make sure Redis answers on 127.0.0.1:6379 (start one if not), then flush DB 15."""
+    if not _redis_ping():
+        if shutil.which("redis-server") is None:
+            pytest.skip("no Redis and no redis-server to start")
+        subprocess.run(["redis-server", "--daemonize", "yes", "--bind", "127.0.0.1", "--port", "6379",
+                        "--save", "", "--appendonly", "no"], check=True)
+        for _ in range(50):
+            if _redis_ping():
+                break
+            time.sleep(0.1)
+    import redis
+
+    redis.Redis.from_url(REDIS_URL).flushdb()
+    return REDIS_URL
+
+
+@pytest.fixture(scope="session")
+def store_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("jobstore")
+
+
+@pytest.fixture(scope="session")
+def service_env(redis_server, store_dir) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update({
+        "RUNOUT_REDIS_URL": redis_server,
+        "RUNOUT_JOB_STORE": str(store_dir),
+        "RUNOUT_API_KEYS": ",".join(f"{o}={k}" for o, k in KEYS.items()),
+        "RUNOUT_VISIBILITY_TIMEOUT_S": str(VISIBILITY_S),
+        "RUNOUT_RESTORE_INTERVAL_S": "1",
+        "RUNOUT_BEAT_TICK_S": "1",
+        "RUNOUT_MAX_END_TIME_S": "600",
+        "RUNOUT_MAX_PARTICLES": "5000",
+        "RUNOUT_MAX_CELLS": "100000",
+        "RUNOUT_MAX_UPLOAD_MB": "5",
+        "NUMBA_NUM_THREADS": "1",
+        "PYTHONPATH": str(ROOT) + os.pathsep + env.get("PYTHONPATH", ""),
+    })
+    return env
+
+
+@pytest.fixture(scope="session")
+def workers(service_env, tmp_path_factory):
+    w = Workers(service_env, tmp_path_factory.mktemp("logs"))
+    w.start("w1")
+    yield w
+    w.stop_all()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def server(service_env, workers, tmp_path_factory):
+    """A real uvicorn serving ``create_app`` from the environment."""
+    port = _free_port()
+    args = [sys.executable, "-m", "uvicorn", "--factory", "service.app:app_from_env", "--host", "127.0.0.1",
+            "--port", str(port), "--log-level", "warning"]
+    p = Proc("uvicorn", args, service_env, tmp_path_factory.mktemp("apilogs"))
+    url = f"http://127.0.0.1:{port}"
+    for _ in range(200):
+        if not p.alive():
+            raise RuntimeError(f"uvicorn died:\n{p.tail()}")
+        try:
+            if httpx.get(url + "/healthz", timeout=0.5).status_code == 200:
+                break
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    yield url
+    p.stop()
+
+
+@pytest.fixture(scope="session")
+def api(server):
+    with httpx.Client(base_url=server, headers={"Authorization": f"Bearer {KEYS['north']}"}, timeout=30) as c:
+        yield c
+
+
+@pytest.fixture(scope="session")
+def api_south(server):
+    with httpx.Client(base_url=server, headers={"X-API-Key": KEYS["south"]}, timeout=30) as c:
+        yield c

@@ -1,0 +1,335 @@
+"""Unit tests of the service and worker pieces (no Redis, no worker process)."""
+
+from __future__ import annotations
+
+import ast
+import copy
+import json
+import subprocess
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+import svc_rasters as R
+from svc_procs import ROOT
+
+from engine.errors import ScenarioError
+from service.auth import KeyRing, hash_key
+from worker.ensembles import Distribution, EnsembleSpec, member_params, set_path
+from worker.execute import dismiss_job, execute_job
+from worker.schedules import FileScheduleStore, next_fire, tick, validate_cron
+from worker.settings import Settings
+from worker.store import JobStore, new_job_record, write_json_atomic
+
+
+# ----------------------------------------------------------------------------- helpers
+def make_job(store: JobStore, tmp: Path, scn: dict | None = None, job_id: str = "ab" * 16) -> str:
+    d = store.ensure().job_dir(job_id)
+    (d / "inputs").mkdir(parents=True)
+    R.write_dtm(d / "inputs" / "dtm.tif")
+    R.write_release(d / "inputs" / "release.tif")
+    raw = copy.deepcopy(scn or R.SCENARIO)
+    raw["terrain"] = {"dtm": "inputs/dtm.tif"}
+    raw["release"]["raster"] = "inputs/release.tif"
+    write_json_atomic(d / "scenario.json", raw)
+    inputs = {k: {"sha256": k * 3, "file": f"inputs/{k}.tif"} for k in ("dtm", "release")}
+    write_json_atomic(d / "job.json", new_job_record(job_id, "north", "r" * 64, inputs, "t1", kind="job"))
+    return job_id
+
+
+# ----------------------------------------------------------------------------- auth
+def test_keyring_pairs_and_file(tmp_path):
+    k = KeyRing.parse("north=abc, south=def")
+    assert k.office_for("abc") == "north" and k.office_for("def") == "south"
+    assert k.office_for("nope") is None and k.office_for(None) is None
+    assert "abc" not in repr(k) and hash_key("abc") not in repr(k)
+    f = tmp_path / "keys.txt"
+    f.write_text(f"# office and sha256 of the key\nnorth {hash_key('k1')}\nsouth:{hash_key('k2')}\n")
+    k = KeyRing.parse(f"@{f}")
+    assert k.office_for("k1") == "north" and k.office_for("k2") == "south"
+    assert len(KeyRing.parse(None)) == 0
+    with pytest.raises(ValueError):
+        KeyRing.parse("justakey")
+    f.write_text("north not-a-hash\n")
+    with pytest.raises(ValueError, match="line 1"):
+        KeyRing.parse(f"@{f}")
+
+
+def test_settings_from_env(monkeypatch, tmp_path):
+    monkeypatch.setenv("RUNOUT_VISIBILITY_TIMEOUT_S", "10")
+    monkeypatch.setenv("RUNOUT_JOB_STORE", str(tmp_path))
+    s = Settings()
+    assert s.visibility_timeout == 10 and s.job_store == tmp_path
+    assert s.redis_url == "redis://127.0.0.1:6379/0"
+    monkeypatch.delenv("RUNOUT_VISIBILITY_TIMEOUT_S")
+    assert Settings().visibility_timeout > Settings().max_run_s
+
+
+def test_celery_config_is_at_least_once():
+    from worker.app import celery_config
+
+    c = celery_config(Settings(visibility_timeout_s=10))
+    assert c["task_acks_late"] and c["task_reject_on_worker_lost"] and c["worker_prefetch_multiplier"] == 1
+    assert c["broker_transport_options"]["visibility_timeout"] == 10
+
+
+# ----------------------------------------------------------------------------- ensembles
+def test_member_params_grid_and_draws():
+    spec = EnsembleSpec(base_job="ab" * 16, sweeps={"model.rheology.xi": [100, 200]},
+                        distributions={"model.rheology.mu": {"dist": "normal", "mean": 0.2, "sd": 0.5,
+                                                             "low": 0.1, "high": 0.3}}, members=6)
+    p = member_params(spec, seed=3)
+    assert len(p) == 6 and [m["model.rheology.xi"] for m in p] == [100, 200] * 3
+    assert all(0.1 <= m["model.rheology.mu"] <= 0.3 for m in p)
+    assert p == member_params(spec, seed=3) and p != member_params(spec, seed=4)
+    assert len(member_params(EnsembleSpec(base_job="ab" * 16, sweeps={"a.b": [1, 2], "c.d": [3, 4, 5]}), 0)) == 6
+    ln = Distribution(dist="lognormal", mu=0.0, sigma=1.0, low=0.5, high=2.0)
+    import random
+
+    rng = random.Random(1)
+    assert all(0.5 <= ln.sample(rng) <= 2.0 for _ in range(200))
+    with pytest.raises(ValueError):
+        Distribution(dist="uniform", low=1.0)
+    with pytest.raises(ValueError):
+        EnsembleSpec(base_job="ab" * 16, distributions={"a": {"dist": "uniform", "low": 0, "high": 1}})
+
+
+def test_set_path():
+    d = {"model": {"rheology": {"law": "voellmy"}}}
+    set_path(d, "model.rheology.xi", 3.0)
+    set_path(d, "numerics.spacing", 0.5)
+    assert d == {"model": {"rheology": {"law": "voellmy", "xi": 3.0}}, "numerics": {"spacing": 0.5}}
+
+
+def test_create_ensemble_refuses_bad_fields(tmp_path):
+    from worker.ensembles import create_ensemble
+
+    store = JobStore(tmp_path)
+    jid = make_job(store, tmp_path)
+    for path, value, field in [("scenario.name", 1.0, "scenario.name"), ("nosuch.key", 1.0, "nosuch.key"),
+                               ("scenario.end_time", -2.0, "scenario.end_time")]:
+        spec = EnsembleSpec(base_job=jid, sweeps={path: [value]})
+        with pytest.raises(ScenarioError) as e:
+            create_ensemble(store, "north", spec, max_members=10)
+        assert e.value.field == field
+    with pytest.raises(KeyError):
+        create_ensemble(store, "south", EnsembleSpec(base_job=jid), max_members=10)
+    assert not list(store.ensembles.iterdir()) and not list(store.staging.iterdir())
+
+
+# ----------------------------------------------------------------------------- task function
+def test_execute_job_runs_once_and_is_idempotent(tmp_path):
+    store = JobStore(tmp_path)
+    jid = make_job(store, tmp_path)
+    assert execute_job(store, jid, worker="t")["status"] == "successful"
+    rec = store.read_job(jid)
+    out = store.job_dir(jid) / "outputs"
+    assert rec["attempts"] == 1 and (out / "max_depth.tif").is_file() and rec["model"]
+    mtime = (out / "summary.json").stat().st_mtime
+    assert execute_job(store, jid)["status"] == "successful"  # a second delivery does nothing
+    assert store.read_job(jid)["attempts"] == 1 and (out / "summary.json").stat().st_mtime == mtime
+    assert not list(store.job_dir(jid).glob(".*work*"))
+
+
+def test_execute_job_domain_error_fails_without_leftovers(tmp_path):
+    store = JobStore(tmp_path)
+    scn = copy.deepcopy(R.SCENARIO)
+    scn["model"]["rheology"]["law"] = "nope"
+    jid = make_job(store, tmp_path, scn)
+    assert execute_job(store, jid)["status"] == "failed"
+    rec = store.read_job(jid)
+    assert rec["error"]["field"] == "model.rheology" and rec["error"]["type"] == "ScenarioError"
+    assert not (store.job_dir(jid) / "outputs").exists() and not list(store.job_dir(jid).glob(".work-*"))
+
+
+def test_dismissed_job_is_not_run(tmp_path):
+    store = JobStore(tmp_path)
+    jid = make_job(store, tmp_path)
+    assert dismiss_job(store, jid)["status"] == "dismissed"
+    assert execute_job(store, jid)["status"] == "dismissed"
+    assert not (store.job_dir(jid) / "outputs").exists()
+
+
+def test_lost_worker_attempts_are_capped(tmp_path):
+    store = JobStore(tmp_path)
+    jid = make_job(store, tmp_path)
+    store.update_job(jid, lambda r: r.update(attempts=3, status="running"))
+    assert execute_job(store, jid, max_attempts=3)["status"] == "failed"
+    assert store.read_job(jid)["error"]["type"] == "worker_lost"
+
+
+def test_aggregate_fractions(tmp_path):
+    from worker.aggregate import aggregate_ensemble
+
+    store = JobStore(tmp_path).ensure()
+    members, depths = [], []
+    rng = np.random.default_rng(0)
+    for i in range(5):
+        mid = f"{i:02d}" * 16
+        d = store.job_dir(mid) / "outputs"
+        d.mkdir(parents=True)
+        a = rng.uniform(0, 1, (4, 6)).astype("float32")
+        depths.append(a)
+        for name, arr in (("max_depth.tif", a), ("max_speed.tif", 3 * a)):
+            with rasterio.open(d / name, "w", driver="GTiff", width=6, height=4, count=1, dtype="float32",
+                               crs="EPSG:32633", transform=rasterio.transform.from_origin(0, 8, 2, 2)) as dst:
+                dst.write(arr, 1)
+        write_json_atomic(store.job_dir(mid) / "job.json", {"id": mid, "status": "successful"})
+        members.append(mid)
+    eid = "ee" * 16
+    store.ensemble_dir(eid).mkdir(parents=True)
+    spec = EnsembleSpec(base_job="ab" * 16, thresholds={"depth": [0.5], "speed": [1.5]}).model_dump(mode="json")
+    write_json_atomic(store.ensemble_dir(eid) / "ensemble.json",
+                      {"id": eid, "status": "running", "members": members, "spec": spec})
+    assert aggregate_ensemble(store, eid)["status"] == "successful"
+    out = store.ensemble_dir(eid) / "outputs"
+    with rasterio.open(out / "exceedance_depth_0.5m.tif") as ds:
+        np.testing.assert_allclose(ds.read(1), (np.stack(depths) > 0.5).mean(axis=0))
+        assert ds.crs.to_string() == "EPSG:32633"
+    with rasterio.open(out / "max_depth_p90.tif") as ds:
+        np.testing.assert_allclose(ds.read(1), np.percentile(np.stack(depths), 90, axis=0), rtol=1e-6)
+    assert (out / "exceedance_speed_1.5ms.tif").exists()
+
+
+# ----------------------------------------------------------------------------- schedules
+def test_cron_validation_and_next_fire():
+    validate_cron("* * * * *")
+    validate_cron("*/15 6-18 * * 1-5")
+    validate_cron("* * * * * */10")
+    for bad in ("every minute", "* * *", "61 * * * *"):
+        with pytest.raises(ScenarioError):
+            validate_cron(bad)
+    t = datetime(2026, 1, 1, 12, 0, 30, tzinfo=UTC)
+    assert next_fire("* * * * *", t) == datetime(2026, 1, 1, 12, 1, tzinfo=UTC)
+
+
+def test_tick_fires_due_schedule_once(tmp_path):
+    class Recorder:
+        def __init__(self):
+            self.sent = []
+
+        def submit_ensemble(self, ens_id, members):
+            self.sent.append((ens_id, members))
+            return "agg"
+
+    store = JobStore(tmp_path)
+    jid = make_job(store, tmp_path)
+    sched = FileScheduleStore(tmp_path)
+    sched.create({"id": "cc" * 16, "office": "north", "cron": "* * * * *", "enabled": True,
+                  "next_run": "2026-01-01T00:00:00Z", "ensemble": {"base_job": jid, "sweeps": {"model.rheology.xi": [1e3, 2e3]}}})
+    rec = Recorder()
+    now = datetime(2026, 1, 1, 0, 0, 5, tzinfo=UTC)
+    fired = tick(store, sched, rec, Settings(job_store=tmp_path), now=now)
+    assert len(fired) == 1 and len(rec.sent) == 1 and len(rec.sent[0][1]) == 2
+    s = sched.get("cc" * 16)
+    assert s["last_ensemble"] == fired[0] and s["next_run"] == "2026-01-01T00:01:00Z" and s["fired"] == 1
+    assert tick(store, sched, rec, Settings(job_store=tmp_path), now=now) == []
+
+
+# ----------------------------------------------------------------------------- local mode
+def test_local_mode_runs_a_job_in_process(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+
+    s = Settings(job_store=tmp_path, api_keys="north=k", local=True, beat_tick_s=60)
+    d = tmp_path / "in"
+    d.mkdir()
+    dtm, rel = R.write_dtm(d / "dtm.tif"), R.write_release(d / "r.tif")
+    zone = R.write_release(d / "z.tif", x_off=40.0, y_off=0.0, size=20.0, thickness=0.5)
+    with TestClient(create_app(s), headers={"X-API-Key": "k"}) as c:
+        assert c.get("/readyz").status_code == 200
+        r = c.post("/v1/jobs", files={"dtm": ("dtm.tif", dtm.read_bytes()), "release": ("r.tif", rel.read_bytes()),
+                                      "permeable": ("p.tif", zone.read_bytes()), "erodible": ("e.tif", zone.read_bytes())},
+                   data={"scenario": json.dumps(R.SCENARIO)})
+        assert r.status_code == 202, r.text
+        jid = r.json()["id"]
+        t0 = time.time()
+        while (st := c.get(f"/v1/jobs/{jid}").json())["status"] not in ("successful", "failed") and time.time() - t0 < 60:
+            time.sleep(0.1)
+        assert st["status"] == "successful", st
+        assert c.get(f"/v1/jobs/{jid}/results/max_depth.tif").status_code == 200
+        assert set(json.loads((tmp_path / "jobs" / jid / "job.json").read_text())["inputs"]) == {
+            "dtm", "release", "permeable", "erodible"}
+
+
+def test_limits_refused_with_their_names(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+
+    d = tmp_path / "in"
+    d.mkdir()
+    dtm, rel = R.write_dtm(d / "dtm.tif"), R.write_release(d / "r.tif")
+    parts = {"dtm": ("dtm.tif", dtm.read_bytes()), "release": ("r.tif", rel.read_bytes())}
+    for kw, status, name in [({"max_cells": 100}, 413, "RUNOUT_MAX_CELLS"),
+                             ({"max_particles": 10}, 422, "RUNOUT_MAX_PARTICLES"),
+                             ({"max_end_time_s": 1.0}, 422, "RUNOUT_MAX_END_TIME_S"),
+                             ({"max_upload_mb": 0.001}, 413, "RUNOUT_MAX_UPLOAD_MB")]:
+        s = Settings(job_store=tmp_path / "store", api_keys="north=k", local=True, beat_tick_s=60, **kw)
+        with TestClient(create_app(s), headers={"X-API-Key": "k"}) as c:
+            r = c.post("/v1/jobs", files=parts, data={"scenario": json.dumps(R.SCENARIO)})
+            assert r.status_code == status and name in r.json()["error"]["message"], (kw, r.text)
+    assert not list((tmp_path / "store" / "jobs").iterdir())
+
+
+def test_io_error_is_left_for_retry(tmp_path, monkeypatch):
+    from engine import api
+
+    store = JobStore(tmp_path)
+    jid = make_job(store, tmp_path)
+
+    def broken(*a, **k):
+        raise OSError(5, "disk went away")
+
+    monkeypatch.setattr(api, "run", broken)
+    with pytest.raises(OSError):
+        execute_job(store, jid)
+    rec = store.read_job(jid)
+    assert rec["status"] == "accepted" and rec["attempts"] == 0 and "retried" in rec["message"]
+    assert not list(store.job_dir(jid).glob(".work-*"))
+
+
+# ----------------------------------------------------------------------------- boundaries
+FORBIDDEN = ("numpy", "numba", "rasterio", "xarray", "engine.solver", "engine.io", "engine.kernels")
+
+
+def test_service_never_imports_numerics():
+    for f in sorted((ROOT / "service").glob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for n in names:
+                assert not n.startswith(FORBIDDEN), f"{f.name} imports {n}"
+    code = ("import sys; from service.app import create_app; from worker.settings import Settings; "
+            "import tempfile; create_app(Settings(job_store=tempfile.mkdtemp(), api_keys='a=b')); "
+            "bad = [m for m in ('numpy', 'numba', 'rasterio', 'engine.solver') if m in sys.modules]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
+
+
+def test_worker_app_imports_no_engine():
+    code = ("import sys; import worker.app, worker.tasks, worker.dispatch; "
+            "bad = [m for m in sys.modules if m.startswith(('engine', 'numpy', 'numba'))]; assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
+
+
+def test_cli_registers_subcommands():
+    import argparse
+
+    from service.cli import add_subcommands
+
+    p = argparse.ArgumentParser()
+    add_subcommands(p.add_subparsers(dest="cmd"))
+    a = p.parse_args(["serve", "--local", "--port", "9000"])
+    assert a.local and a.port == 9000 and callable(a.func)
+    a = p.parse_args(["worker", "--concurrency", "2", "--loglevel", "debug"])
+    assert a.concurrency == 2 and a.loglevel == "debug" and callable(a.func)
+    assert callable(p.parse_args(["beat"]).func)

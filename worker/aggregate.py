@@ -1,0 +1,138 @@
+"""The aggregate of an ensemble: exceedance probabilities and percentiles over its members.
+
+For every successful member, ``max_depth.tif`` and ``max_speed.tif`` are read (nodata and NaN
+count as 0). Products, on the members' grid (CRS, transform):
+
+* ``exceedance_depth_<t>m.tif``: fraction of members with max depth > t (m), per cell
+* ``exceedance_speed_<t>ms.tif``: fraction of members with max speed > t (m/s), per cell
+* ``max_depth_p<q>.tif``: the q-th percentile of max depth (numpy linear interpolation)
+* ``ensemble_summary.json``: members used, thresholds, percentiles of the summary numbers
+
+Written into a temporary folder, then renamed to ``ensembles/<id>/outputs``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import uuid
+
+from worker.store import (
+    DISMISSED,
+    FAILED,
+    SUCCESSFUL,
+    TERMINAL,
+    JobStore,
+    now_iso,
+    read_json,
+    remove_tree,
+)
+
+log = logging.getLogger("runout.worker")
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}"
+
+
+def product_names(spec: dict) -> list[str]:
+    th = spec.get("thresholds", {})
+    names = [f"exceedance_depth_{_fmt(t)}m.tif" for t in th.get("depth", [])]
+    names += [f"exceedance_speed_{_fmt(t)}ms.tif" for t in th.get("speed", [])]
+    names += [f"max_depth_p{_fmt(q)}.tif" for q in spec.get("percentiles", [])]
+    return names + ["ensemble_summary.json"]
+
+
+def _read_stack(store: JobStore, ids: list[str], name: str):
+    import numpy as np
+    import rasterio
+
+    arrays, profile = [], None
+    for mid in ids:
+        with rasterio.open(store.job_dir(mid) / "outputs" / name) as src:
+            a = src.read(1, masked=True).astype("float64").filled(0.0)
+            if profile is None:
+                profile = src.profile.copy()
+        arrays.append(np.nan_to_num(a, nan=0.0))
+    return np.stack(arrays), profile
+
+
+def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
+    """Write the ensemble's products; idempotent (an existing ``outputs/`` is kept)."""
+    import numpy as np
+    import rasterio
+
+    ens = store.read_ensemble(ens_id)
+    if ens is None:
+        return {"ensemble": ens_id, "status": "missing"}
+    if ens["status"] in TERMINAL:
+        return {"ensemble": ens_id, "status": ens["status"]}
+    ens_dir = store.ensemble_dir(ens_id)
+    states = {m: (store.read_job(m) or {}).get("status") for m in ens["members"]}
+    ok = [m for m in ens["members"] if states[m] == SUCCESSFUL]
+    if not ok:
+        def fail(r: dict) -> None:
+            if r["status"] not in TERMINAL:
+                r.update(status=FAILED, finished=now_iso(), message="no member succeeded",
+                         error={"field": "members", "message": "no member succeeded", "type": "ensemble_failed"})
+        return {"ensemble": ens_id, "status": store.update_ensemble(ens_id, fail)["status"]}
+
+    spec = ens["spec"]
+    work = ens_dir / f".work-{uuid.uuid4().hex[:12]}"
+    out = work / "outputs"
+    out.mkdir(parents=True)
+    try:
+        depth, profile = _read_stack(store, ok, "max_depth.tif")
+        speed, _ = _read_stack(store, ok, "max_speed.tif")
+        prof = profile.copy()
+        prof.update(dtype="float32", count=1, nodata=-9999.0, compress="deflate")
+
+        def write(name: str, arr) -> None:
+            with rasterio.open(out / name, "w", **prof) as dst:
+                dst.write(arr.astype("float32"), 1)
+
+        for t in spec["thresholds"]["depth"]:
+            write(f"exceedance_depth_{_fmt(t)}m.tif", (depth > t).mean(axis=0))
+        for t in spec["thresholds"]["speed"]:
+            write(f"exceedance_speed_{_fmt(t)}ms.tif", (speed > t).mean(axis=0))
+        qs = spec["percentiles"]
+        if qs:
+            pct = np.percentile(depth, qs, axis=0)
+            for q, arr in zip(qs, pct, strict=True):
+                write(f"max_depth_p{_fmt(q)}.tif", arr)
+
+        summaries = {m: read_json(store.job_dir(m) / "outputs" / "summary.json") or {} for m in ok}
+        stats = {}
+        for key in ("runout_m", "max_depth_m", "max_speed_ms", "volume_final_m3"):
+            vals = [s[key] for s in summaries.values() if isinstance(s.get(key), (int, float))]
+            if vals:
+                p = np.percentile(vals, qs or [50.0])
+                stats[key] = {f"p{_fmt(q)}": float(v) for q, v in zip(qs or [50.0], p, strict=True)}
+                stats[key].update(min=float(min(vals)), max=float(max(vals)), mean=float(np.mean(vals)))
+        summary = {
+            "ensemble": ens_id, "members": len(ens["members"]), "members_successful": len(ok),
+            "members_failed": [m for m in ens["members"] if states[m] != SUCCESSFUL],
+            "thresholds": spec["thresholds"], "percentiles": qs, "stats": stats,
+            "exceedance": "fraction of successful members with max value > threshold",
+        }
+        with open(out / "ensemble_summary.json", "w") as f:
+            json.dump(summary, f, indent=1)
+
+        result: dict = {}
+
+        def finish(r: dict) -> None:
+            if r["status"] == DISMISSED:
+                result["status"] = DISMISSED
+                return
+            final = ens_dir / "outputs"
+            if not final.exists():
+                os.rename(out, final)
+            r.update(status=SUCCESSFUL, finished=now_iso(), message=f"{len(ok)} of {len(ens['members'])} members successful",
+                     products=product_names(spec))
+            result["status"] = SUCCESSFUL
+
+        store.update_ensemble(ens_id, finish)
+    finally:
+        remove_tree(work)
+    return {"ensemble": ens_id, "status": result.get("status", SUCCESSFUL)}

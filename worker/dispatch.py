@@ -1,0 +1,58 @@
+"""Queuing tasks by name: the Celery dispatcher (API, schedule tick).
+
+Nothing here imports the engine; tasks are sent by name (``send_task`` and name-only
+signatures), so the API process needs no task code.
+"""
+
+from __future__ import annotations
+
+import uuid
+from typing import Protocol
+
+from celery import Celery, chord
+
+from worker.app import TASK_AGGREGATE, TASK_RUN_JOB, TASK_RUN_MEMBER
+
+
+class Dispatcher(Protocol):
+    def submit_job(self, job_id: str, task_id: str) -> str: ...
+    def submit_ensemble(self, ens_id: str, members: dict[str, str]) -> str: ...
+    def revoke(self, task_id: str) -> None: ...
+    def workers(self) -> int: ...
+    def close(self) -> None: ...
+
+
+class CeleryDispatcher:
+    """Sends the service's tasks to the Redis broker."""
+
+    def __init__(self, app: Celery, queue: str):
+        self.app = app
+        self.queue = queue
+
+    def submit_job(self, job_id: str, task_id: str) -> str:
+        self.app.send_task(TASK_RUN_JOB, args=[job_id], task_id=task_id, queue=self.queue)
+        return task_id
+
+    def submit_ensemble(self, ens_id: str, members: dict[str, str]) -> str:
+        """members: job id -> task id. A group of member tasks with the aggregate as chord body."""
+        header = []
+        for mid, tid in members.items():
+            sig = self.app.signature(TASK_RUN_MEMBER, args=[mid], immutable=True)
+            sig.set(task_id=tid, queue=self.queue)
+            header.append(sig)
+        body = self.app.signature(TASK_AGGREGATE, args=[ens_id], immutable=True)
+        agg_id = uuid.uuid4().hex
+        body.set(task_id=agg_id, queue=self.queue)
+        chord(header, app=self.app)(body)
+        return agg_id
+
+    def revoke(self, task_id: str) -> None:
+        self.app.control.revoke(task_id)
+
+    def workers(self, timeout: float = 0.5) -> int:
+        """Workers consuming the queue; returns on the first reply (so it is >= 1 when ready)."""
+        replies = self.app.control.inspect(timeout=timeout, limit=1).active_queues() or {}
+        return sum(1 for qs in replies.values() if any(q.get("name") == self.queue for q in qs or []))
+
+    def close(self) -> None:
+        self.app.close()

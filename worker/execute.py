@@ -1,0 +1,213 @@
+"""Run one job of the store through the engine: the task function of Celery and of ``--local``.
+
+``execute_job`` is idempotent: a job already successful is not run again, a dismissed one is
+skipped, and two deliveries of the same job (a worker lost, the task delivered again) leave one
+``outputs/`` folder. The engine writes into ``<job>/.work-<token>/outputs`` (itself atomically);
+the finished folder is renamed to ``<job>/outputs``. Domain errors (``RunoutError``) fail the job
+and are never retried; ``OSError`` propagates so the caller can retry.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+import traceback
+import uuid
+from collections.abc import Callable
+from datetime import datetime
+from typing import Any
+
+from worker.store import (
+    ACCEPTED,
+    DISMISSED,
+    FAILED,
+    RUNNING,
+    SUCCESSFUL,
+    TERMINAL,
+    JobStore,
+    now_iso,
+    remove_tree,
+)
+
+log = logging.getLogger("runout.worker")
+
+# summary.json keys copied into the job record
+SUMMARY_KEYS = (
+    "runout_m", "front_x_max", "max_depth_m", "max_speed_ms", "volume_initial_m3", "volume_final_m3",
+    "mass_balance_error", "n_particles", "n_steps", "wall_s", "sim_time_s", "stopped_at_s",
+)
+
+
+def _seconds_between(a: str | None, b: str | None) -> float | None:
+    if not a or not b:
+        return None
+    pa = datetime.fromisoformat(a.replace("Z", "+00:00"))
+    pb = datetime.fromisoformat(b.replace("Z", "+00:00"))
+    return round((pb - pa).total_seconds(), 3)
+
+
+def result_of(rec: dict) -> dict:
+    return {"job": rec["id"], "status": rec["status"]}
+
+
+def mark_failed(store: JobStore, job_id: str, message: str, field: str | None = None,
+                type_: str = "internal_error") -> dict:
+    def fail(r: dict) -> None:
+        if r["status"] in TERMINAL:
+            return
+        r["status"] = FAILED
+        r["finished"] = now_iso()
+        r["message"] = message
+        r["error"] = {"field": field, "message": message, "type": type_}
+
+    rec = store.update_job(job_id, fail)
+    store.clean_work(job_id)
+    return result_of(rec)
+
+
+def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: int = 3,
+                on_progress: Callable[[float, float, dict], None] | None = None) -> dict:
+    """Run job ``job_id`` to a terminal state; returns ``{"job": id, "status": state}``."""
+    rec = store.read_job(job_id)
+    if rec is None:
+        log.warning("job %s: not in the store, skipped", job_id)
+        return {"job": job_id, "status": "missing"}
+    job_dir = store.job_dir(job_id)
+    if rec["status"] == SUCCESSFUL and (job_dir / "outputs").is_dir():
+        return result_of(rec)
+    if rec["status"] in TERMINAL:
+        return result_of(rec)
+
+    token = uuid.uuid4().hex[:12]
+    claimed = {"ok": False, "over": False}
+
+    def claim(r: dict) -> None:
+        if r["status"] in TERMINAL:
+            return
+        r["attempts"] = int(r.get("attempts", 0)) + 1
+        if r["attempts"] > max_attempts:
+            claimed["over"] = True
+            return
+        claimed["ok"] = True
+        r["status"] = RUNNING
+        r["attempt_token"] = token
+        r["worker"] = worker or f"pid-{os.getpid()}"
+        r["started"] = now_iso()
+        r["progress"] = 0.0
+        r["sim_time_s"] = 0.0
+        r["message"] = f"running on {r['worker']} (attempt {r['attempts']})"
+
+    rec = store.update_job(job_id, claim)
+    if claimed["over"]:
+        return mark_failed(store, job_id, f"the job's worker was lost {max_attempts} times; giving up",
+                           type_="worker_lost")
+    if not claimed["ok"]:
+        return result_of(rec)
+
+    from engine import api
+    from engine.config import load_scenario
+    from engine.errors import RunoutError
+
+    last = [0.0]
+
+    def progress(fraction: float, sim_time: float, info: dict | None = None) -> None:
+        state = {"stop": False}
+
+        def upd(r: dict) -> dict | None:
+            if r["status"] in TERMINAL or r.get("attempt_token") != token:
+                state["stop"] = True
+                return None
+            r["progress"] = round(max(0.0, min(1.0, float(fraction))), 4)
+            r["sim_time_s"] = round(float(sim_time), 4)
+            return None
+
+        t = time.monotonic()
+        if t - last[0] >= 0.25 or fraction >= 1.0:
+            last[0] = t
+            store.update_job(job_id, upd)
+        else:
+            cur = store.read_job(job_id) or {}
+            state["stop"] = cur.get("status") in TERMINAL or cur.get("attempt_token") != token
+        if state["stop"]:
+            raise api.Cancelled("job dismissed or taken over by another attempt")
+        if on_progress is not None:
+            on_progress(fraction, sim_time, info or {})
+
+    work = job_dir / f".work-{token}"
+    out = work / "outputs"
+    t0 = time.monotonic()
+    try:
+        work.mkdir()
+        scn = load_scenario(store.job_scenario(job_id), base_dir=job_dir)
+        summary = api.run(scn, job_dir, out, progress=progress)
+    except api.Cancelled:
+        remove_tree(work)
+        cur = store.read_job(job_id) or rec
+        log.info("job %s: stopped (%s)", job_id, cur.get("status"))
+        return {"job": job_id, "status": cur.get("status", DISMISSED)}
+    except RunoutError as e:
+        remove_tree(work)
+        log.info("job %s: failed: %s", job_id, e)
+        return mark_failed(store, job_id, e.message, field=e.field, type_=type(e).__name__)
+    except OSError as e:
+        remove_tree(work)
+        io_msg = f"I/O error, to be retried: {e}"
+
+        def back(r: dict) -> None:
+            if r["status"] == RUNNING and r.get("attempt_token") == token:
+                r["status"] = ACCEPTED
+                r["attempts"] = max(0, int(r.get("attempts", 1)) - 1)  # not a lost worker
+                r["message"] = io_msg
+
+        cur = store.update_job(job_id, back)
+        if cur["status"] in TERMINAL:
+            return result_of(cur)
+        raise
+    except Exception as e:  # a bug: fail the job, never loop on it
+        remove_tree(work)
+        if type(e).__name__ == "SoftTimeLimitExceeded":  # Celery's soft limit (RUNOUT_MAX_RUN_S)
+            return mark_failed(store, job_id, "the run exceeded the wall-time limit RUNOUT_MAX_RUN_S",
+                               type_="time_limit")
+        log.error("job %s: internal error\n%s", job_id, traceback.format_exc())
+        return mark_failed(store, job_id, f"internal error: {type(e).__name__}: {e}")
+
+    run_s = time.monotonic() - t0
+
+    def finish(r: dict) -> None:
+        final = job_dir / "outputs"
+        if r["status"] in (DISMISSED, FAILED):
+            return
+        if not final.exists():
+            os.rename(out, final)
+        r["status"] = SUCCESSFUL
+        r["finished"] = now_iso()
+        r["progress"] = 1.0
+        r["sim_time_s"] = summary.get("sim_time_s", r.get("sim_time_s"))
+        r["message"] = "finished"
+        r["model"] = summary.get("model")
+        r["summary"] = {k: summary.get(k) for k in SUMMARY_KEYS if k in summary}
+        r["error"] = None
+        r["timings"] = {
+            "queued_s": _seconds_between(r.get("created"), r.get("started")),
+            "run_s": round(run_s, 3),
+            "engine_wall_s": summary.get("wall_s"),
+        }
+
+    rec = store.update_job(job_id, finish)
+    store.clean_work(job_id)
+    log.info("job %s: %s in %.2f s", job_id, rec["status"], run_s)
+    return result_of(rec)
+
+
+def dismiss_job(store: JobStore, job_id: str, message: str = "dismissed by request") -> dict[str, Any]:
+    """Mark a job dismissed unless it already finished; a running attempt stops at its next progress call."""
+
+    def upd(r: dict) -> None:
+        if r["status"] in TERMINAL:
+            return
+        r["status"] = DISMISSED
+        r["finished"] = now_iso()
+        r["message"] = message
+
+    return store.update_job(job_id, upd)

@@ -1,0 +1,272 @@
+"""The job store: a directory tree shared by the API and every worker.
+
+Layout under ``RUNOUT_JOB_STORE``::
+
+    jobs/<job id>/job.json          state record (written atomically: temp file, then rename)
+    jobs/<job id>/scenario.json     the submitted scenario with the input paths set
+    jobs/<job id>/inputs/           dtm.tif, release.tif | release.geojson, permeable.tif, erodible.tif
+    jobs/<job id>/outputs/          the engine's products (appear at once, by rename)
+    ensembles/<id>/ensemble.json    ensemble record; ensembles/<id>/outputs/ the aggregate rasters
+    tmp/                            staging of uploads (same file system, so publishing is a rename)
+
+Read-modify-write of a record holds an exclusive ``flock`` on a lock file next to it, so the
+API (cancel) and a worker (progress) never lose each other's update.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import os
+import re
+import shutil
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+# Job states: the OGC API - Processes vocabulary.
+ACCEPTED = "accepted"
+RUNNING = "running"
+SUCCESSFUL = "successful"
+FAILED = "failed"
+DISMISSED = "dismissed"
+TERMINAL = frozenset({SUCCESSFUL, FAILED, DISMISSED})
+
+_ID = re.compile(r"^[0-9a-f]{8,64}$")
+
+Record = dict[str, Any]
+
+
+def is_id(value: str) -> bool:
+    """True for a well-formed job/ensemble/schedule id (lower-case hex)."""
+    return bool(_ID.match(value))
+
+
+def now_iso() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON to ``path`` through a temp file in the same folder and a rename."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=1, sort_keys=True, default=str)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def read_json(path: Path) -> Any | None:
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except FileNotFoundError:
+        return None
+
+
+def remove_tree(path: Path) -> None:
+    """Remove a folder without leaving it half there: rename it aside first, then delete."""
+    if not path.exists():
+        return
+    trash = path.with_name(f".trash-{path.name}-{uuid.uuid4().hex[:8]}")
+    try:
+        os.rename(path, trash)
+    except FileNotFoundError:
+        return
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+class JobStore:
+    """Jobs and ensembles as folders with a JSON record each."""
+
+    JOB_FILE = "job.json"
+    ENSEMBLE_FILE = "ensemble.json"
+
+    def __init__(self, root: Path | str):
+        self.root = Path(root).resolve()
+        self.jobs = self.root / "jobs"
+        self.ensembles = self.root / "ensembles"
+        self.staging = self.root / "tmp"
+
+    def ensure(self) -> JobStore:
+        for d in (self.jobs, self.ensembles, self.staging):
+            d.mkdir(parents=True, exist_ok=True)
+        return self
+
+    # ------------------------------------------------------------------ paths
+    def job_dir(self, job_id: str) -> Path:
+        if not is_id(job_id):
+            raise KeyError(job_id)
+        return self.jobs / job_id
+
+    def ensemble_dir(self, ens_id: str) -> Path:
+        if not is_id(ens_id):
+            raise KeyError(ens_id)
+        return self.ensembles / ens_id
+
+    # ------------------------------------------------------------------ staging
+    def new_staging(self) -> Path:
+        self.ensure()
+        d = self.staging / uuid.uuid4().hex
+        d.mkdir()
+        return d
+
+    def publish(self, staging: Path, target: Path) -> bool:
+        """Move a complete staging folder to its final place; False if the target exists."""
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.rename(staging, target)
+        except OSError:
+            if target.exists():
+                return False
+            raise
+        return True
+
+    def sweep_staging(self, older_than_s: float = 3600.0) -> None:
+        """Remove staging folders a crashed API process left behind."""
+        if not self.staging.exists():
+            return
+        limit = time.time() - older_than_s
+        for d in self.staging.iterdir():
+            try:
+                if d.stat().st_mtime < limit:
+                    shutil.rmtree(d, ignore_errors=True)
+            except FileNotFoundError:
+                pass
+
+    # ------------------------------------------------------------------ records
+    @contextmanager
+    def _locked(self, folder: Path) -> Iterator[None]:
+        fd = os.open(folder / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+
+    def _update(self, folder: Path, name: str, fn: Callable[[Record], Record | None]) -> Record:
+        if not (folder / name).exists():
+            raise KeyError(folder.name)
+        with self._locked(folder):
+            rec = read_json(folder / name)
+            if rec is None:
+                raise KeyError(folder.name)
+            new = fn(rec)
+            if new is not None:
+                rec = new
+            rec["updated"] = now_iso()
+            write_json_atomic(folder / name, rec)
+            return rec
+
+    def read_job(self, job_id: str) -> Record | None:
+        try:
+            return read_json(self.job_dir(job_id) / self.JOB_FILE)
+        except KeyError:
+            return None
+
+    def update_job(self, job_id: str, fn: Callable[[Record], Record | None]) -> Record:
+        return self._update(self.job_dir(job_id), self.JOB_FILE, fn)
+
+    def read_ensemble(self, ens_id: str) -> Record | None:
+        try:
+            return read_json(self.ensemble_dir(ens_id) / self.ENSEMBLE_FILE)
+        except KeyError:
+            return None
+
+    def update_ensemble(self, ens_id: str, fn: Callable[[Record], Record | None]) -> Record:
+        return self._update(self.ensemble_dir(ens_id), self.ENSEMBLE_FILE, fn)
+
+    def _list(self, folder: Path, name: str, office: str) -> list[Record]:
+        out = []
+        if not folder.exists():
+            return out
+        for d in folder.iterdir():
+            if d.name.startswith("."):
+                continue
+            rec = read_json(d / name)
+            if rec is not None and rec.get("office") == office:
+                out.append(rec)
+        out.sort(key=lambda r: (r.get("created", ""), r.get("id", "")), reverse=True)
+        return out
+
+    def list_jobs(self, office: str) -> list[Record]:
+        return self._list(self.jobs, self.JOB_FILE, office)
+
+    def list_ensembles(self, office: str) -> list[Record]:
+        return self._list(self.ensembles, self.ENSEMBLE_FILE, office)
+
+    # ------------------------------------------------------------------ scenario of a job
+    def job_scenario(self, job_id: str) -> dict:
+        data = read_json(self.job_dir(job_id) / "scenario.json")
+        if data is None:
+            raise KeyError(job_id)
+        return data
+
+    def clean_work(self, job_id: str, keep: str | None = None) -> None:
+        """Remove the temporary folders of a job's attempts (all but ``keep``)."""
+        d = self.job_dir(job_id)
+        if not d.exists():
+            return
+        for p in d.iterdir():
+            if p.name.startswith((".work-", ".trash-")) and p.name != keep:
+                shutil.rmtree(p, ignore_errors=True)
+
+
+def new_job_record(job_id: str, office: str, run_id: str, inputs: dict[str, dict],
+                   task_id: str, **extra: Any) -> Record:
+    """The record of a freshly accepted job."""
+    t = now_iso()
+    rec: Record = {
+        "id": job_id,
+        "office": office,
+        "run_id": run_id,
+        "status": ACCEPTED,
+        "message": "queued",
+        "progress": 0.0,
+        "sim_time_s": 0.0,
+        "created": t,
+        "updated": t,
+        "started": None,
+        "finished": None,
+        "attempts": 0,
+        "task_id": task_id,
+        "inputs": inputs,
+        "model": None,
+        "error": None,
+        "timings": None,
+        "ensemble": None,
+    }
+    rec.update(extra)
+    return rec
+
+
+def reset_job(rec: Record, task_id: str) -> Record:
+    """Reset a finished job for a rerun (its outputs are removed by the caller)."""
+    for k in ("started", "finished", "model", "error", "timings", "summary", "attempt_token", "worker"):
+        rec.pop(k, None)
+    rec.update(status=ACCEPTED, message="queued (rerun)", progress=0.0, sim_time_s=0.0,
+               attempts=0, task_id=task_id, created=now_iso(), started=None, finished=None, error=None)
+    return rec
+
+
+def run_id_of(canonical_scenario: str, input_hashes: dict[str, str]) -> str:
+    """Run id: sha256 of the canonical scenario and of every input file's bytes (by role)."""
+    h = hashlib.sha256(canonical_scenario.encode("utf-8"))
+    for role in sorted(input_hashes):
+        h.update(f"\0{role}\0{input_hashes[role]}".encode())
+    return h.hexdigest()
+
+
+def scoped_id(*parts: str) -> str:
+    """A 32-hex id derived from its parts (office-scoped job ids, ensemble and member ids)."""
+    return hashlib.sha256("\0".join(parts).encode("utf-8")).hexdigest()[:32]
