@@ -558,7 +558,7 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
 def _snapshot(P: Particles, e: _Eval, t: float, ke: float) -> dict:
     act = P.active
     hn = np.where(act, e.hn, 0.0)
-    rho_scale = np.where(hn > 0, e.gn * hn, 1.0)
+    rho_scale = np.where((hn > 0) & (e.gn > 0), e.gn * hn, 1.0)
     return {
         "t": t,
         "x": P.x.copy(),
