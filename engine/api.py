@@ -156,9 +156,24 @@ def simulate_scenario(scn: Scenario, base_dir=None, progress=None, keep_frames=T
         if progress is not None:
             progress(min(t / end, 1.0), t, info)
 
+    ero = make_entrainment(scn, scene)
+    rec.erosion = ero
     res = simulate(P, scene.terrain, scene.walls, phys, num, end, scn.scenario.output_interval,
-                   on_output=rec, progress=_prog)
+                   on_output=rec, progress=_prog, erosion=ero)
     return scene, rec, res, choice
+
+
+def make_entrainment(scn: Scenario, scene: Scene):
+    """The entrainment step of the scenario, or None (no law, or no erodible zone)."""
+    from engine.erosion import Entrainment
+    from engine.erosion_laws import EROSION_LAWS
+    from engine.erosion_laws import pack_params as pack_erosion
+
+    law = EROSION_LAWS[scn.model.erosion["law"]]
+    if law.law_id == 0 or scene.erodible is None:
+        return None
+    p = pack_erosion(law.params.model_validate(scn.model.erosion), scn.material.rho_s, scn.material.rho_w)
+    return Entrainment(scene.terrain, scene.erodible, law.law_id, p)
 
 
 def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) -> dict:
@@ -166,7 +181,8 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
     P = res.particles
     v0 = float(scene.M.sum())
     vf = float(P.M[P.active].sum())
-    err = (vf + res.volume_left_domain - v0) / v0
+    v_er = rec.erosion.volume_eroded if getattr(rec, "erosion", None) is not None else 0.0
+    err = (vf + res.volume_left_domain - v0 - v_er) / v0
     front = [{"t": r["t"], "x": r["front_distance"], "speed": r["front_speed"]} for r in rec.rows]
     out = {
         "name": scn.scenario.name,
@@ -177,6 +193,7 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
         "volume_initial_m3": v0,
         "volume_final_m3": vf,
         "volume_left_domain_m3": res.volume_left_domain,
+        "volume_eroded_m3": v_er,
         "volume_units": "m3" if scn.scenario.dimension == 2 else "m3 per m width",
         "mass_balance_error": err,
         "n_particles": int(P.n),
@@ -239,7 +256,9 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
     fin_rel = rec.last.get("p_rel", np.zeros(ter.z.shape))
     io.write_geotiff(folder / "final_p_rel.tif", np.where(dep > 1e-4, fin_rel, nod), ter,
                      description="final relative basal excess pore pressure (-)")
-    io.write_geotiff(folder / "erosion_depth.tif", np.zeros(ter.z.shape), ter, description="erosion depth (m)")
+    ero = getattr(rec, "erosion", None)
+    ero_grid = ero.erosion_depth() if ero is not None else np.zeros(ter.z.shape)
+    io.write_geotiff(folder / "erosion_depth.tif", ero_grid, ter, description="erosion depth normal to the bed (m)")
     if "solid_depth" in rec.last:
         io.write_geotiff(folder / "solid_depth.tif", rec.last["solid_depth"], ter, description="final solid depth (m)")
         io.write_geotiff(folder / "fluid_depth.tif", rec.last["fluid_depth"], ter, description="final fluid depth (m)")

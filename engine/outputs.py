@@ -41,6 +41,7 @@ class Recorder:
         self.profiles: list[dict] = []
         self.cos_grid = 1.0 / np.sqrt(1.0 + ter.derivs[1] ** 2 + ter.derivs[2] ** 2)
         self.last_snap: dict | None = None
+        self.erosion = None
 
     # ------------------------------------------------------------------ gridding
     def grid(self, snap: dict, mask: np.ndarray | None = None) -> dict:
@@ -155,6 +156,7 @@ class Recorder:
             "max_basal_excess_pa": float(snap["pb"][act].max()) if act.any() else 0.0,
             "mean_p_rel": float((M[act] * snap["p_rel"][act]).sum() / vol) if vol > 0 else 0.0,
             "kinetic_energy_j": snap["ke"],
+            "volume_eroded_m3": self.erosion.volume_eroded if self.erosion is not None else 0.0,
             **extra,
         })
         if self.dim == 1:

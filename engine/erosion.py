@@ -1,0 +1,105 @@
+"""Bed entrainment with a terrain that changes under the flow (thesis 2.4, eq. 4.50).
+
+Each step, every active node erodes at the rate ``e_R`` of the chosen law (m/s, normal to
+the bed) where ``[zones] erodible_depth`` leaves bed to take. The volume taken,
+``dV = e_R dt A / cos(theta)`` (A the node's plan area, the bed lowered vertically by
+``e_R dt / cos``), is capped per DTM cell by what is left of the erodible layer (never deeper
+than it, never outside it). The DTM is lowered by what is taken (the flow sees the new
+terrain), the node's volume grows by ``dV`` and the entrained material joins at rest (the
+node's momentum is unchanged, so its velocity drops by ``M / (M + dV)``: the momentum sink
+of eq. 4.66). Flow volume minus eroded bed volume is conserved.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from engine.erosion_laws import erosion_rate
+
+
+@njit(cache=True)
+def _demand(x, hn, speed, grad, cos_t, area, active, solid, law_id, params, dt,
+            x0, y0, dx, dy, ny, nx, cell_of, dv, demand):
+    """Per node the wanted volume dv[i] and per cell the summed demand (m3)."""
+    for i in range(x.shape[0]):
+        dv[i] = 0.0
+        cell_of[i] = -1
+        if not active[i] or not solid[i] or hn[i] <= 1e-6 or speed[i] <= 0.0:
+            continue
+        jx = int(math.floor((x[i, 0] - x0) / dx + 0.5))
+        jy = int(math.floor((x[i, 1] - y0) / dy + 0.5)) if ny > 1 else 0
+        if jx < 0 or jx >= nx or jy < 0 or jy >= ny:
+            continue
+        # slope along the flow (positive downhill)
+        g2 = grad[i, 0] ** 2 + grad[i, 1] ** 2
+        tan_t = math.sqrt(g2)
+        e = erosion_rate(law_id, hn[i], speed[i], tan_t, params)
+        if e <= 0.0:
+            continue
+        c = jy * nx + jx
+        cell_of[i] = c
+        dv[i] = e * dt * area[i] / cos_t[i]
+        demand[c] += dv[i]
+
+
+@njit(cache=True)
+def _apply(dv, cell_of, demand, avail_vol, taken):
+    for i in range(dv.shape[0]):
+        c = cell_of[i]
+        if c < 0:
+            continue
+        if demand[c] > avail_vol[c]:
+            f = avail_vol[c] / demand[c] if demand[c] > 0 else 0.0
+            dv[i] *= f
+        taken[c] += dv[i]
+
+
+class Entrainment:
+    """Callable erosion step for ``solver.simulate`` (one-phase and two-phase solid nodes)."""
+
+    def __init__(self, terrain, erodible: np.ndarray, law_id: int, params: np.ndarray):
+        self.ter = terrain
+        self.law_id = law_id
+        self.params = params
+        self.cos = 1.0 / np.sqrt(1.0 + terrain.derivs[1] ** 2 + terrain.derivs[2] ** 2)
+        # erodible depth is given normal to the bed; the layer's vertical thickness:
+        self.avail = np.maximum(erodible, 0.0) / self.cos  # (ny, nx), vertical m
+        self.eroded = np.zeros_like(self.avail)  # vertical m taken so far
+        self.cell_area = terrain.dx * (terrain.dy if terrain.z.shape[0] > 1 else 1.0)
+        if terrain.z.shape[0] == 1:
+            self.cell_area = terrain.dx  # 1D: volume per unit width
+        self.volume_eroded = 0.0
+        self.history = []
+
+    def __call__(self, P, e, dt):
+        ter = self.ter
+        ny, nx = ter.z.shape
+        area = np.where(P.H > 0, P.M / np.maximum(P.H, 1e-300), 0.0)
+        solid = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
+        dv = np.zeros(P.n)
+        cell = np.full(P.n, -1, np.int64)
+        demand = np.zeros(ny * nx)
+        _demand(P.x, e.hn, e.speed, e.grad, e.cos, area, P.active, solid, self.law_id, self.params, dt,
+                ter.x0, ter.y0, ter.dx, ter.dy, ny, nx, cell, dv, demand)
+        if not dv.any():
+            return
+        left = (self.avail - self.eroded).ravel() * self.cell_area
+        taken = np.zeros(ny * nx)
+        _apply(dv, cell, demand, np.maximum(left, 0.0), taken)
+        dz = (taken / self.cell_area).reshape(ny, nx)
+        dz = np.minimum(dz, np.maximum(self.avail - self.eroded, 0.0))
+        self.eroded += dz
+        ter.z = ter.z - dz
+        ter.update_derivatives()
+        Mn = P.M + dv
+        P.v = P.v * (P.M / Mn)[:, None]  # entrained material joins at rest
+        P.M = Mn
+        P.H = P.H + dv / np.maximum(area, 1e-300)
+        self.volume_eroded += float(dv.sum())
+
+    def erosion_depth(self) -> np.ndarray:
+        """Eroded bed depth normal to the (original) bed, m."""
+        return self.eroded * self.cos

@@ -1,0 +1,125 @@
+"""Bed entrainment (issue 5): Hungr growth, a block entraining from rest, limits of the
+erodible layer, and volume conservation (flow volume minus eroded bed)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from engine import api
+from engine.config import load_scenario
+from engine.errors import InputRasterError, ScenarioError
+from engine.scene import build_scene
+from engine.solver import simulate
+
+G = 9.81
+
+
+def _scn(law, slope=30.0, rheo=None, zone=(0.0, 400.0), depth=50.0, end=8.0, block=(20.0, 60.0), h=1.0):
+    return load_scenario({
+        "scenario": {"end_time": end, "output_interval": 0.1, "dimension": 1},
+        "terrain": {"kind": "plane", "slope_deg": slope, "length": 400.0, "cell": 0.5},
+        "release": {"box": {"x": list(block), "thickness": h}, "solid_fraction": 1.0},
+        "zones": {"erodible_depth": [{"x": list(zone), "thickness": depth}]},
+        "model": {"phases": 1, "rheology": rheo or {"law": "frictional", "mu": 1e-9},
+                  "pore_pressure": {"model": "none"}, "erosion": law, "curvature": False},
+        "numerics": {"spacing": 0.5, "stop_ke_fraction": 0.0},
+    })
+
+
+def _run(scn):
+    scene = build_scene(scn, None)
+    phys, num, P, choice = api.prepare(scn, scene)
+    ero = api.make_entrainment(scn, scene)
+    rows = []
+
+    def on_out(s):
+        act = s["active"]
+        M = s["M"][act]
+        rows.append({"t": s["t"], "V": float(M.sum()), "vbar": float((M * s["speed"][act]).sum() / M.sum()),
+                     "x": s["x"][:, 0].copy(), "speed": s["speed"].copy(), "M": s["M"].copy()})
+
+    z0 = scene.terrain.z.copy()
+    res = simulate(P, scene.terrain, scene.walls, phys, num, scn.scenario.end_time, scn.scenario.output_interval,
+                   on_output=on_out, erosion=ero)
+    return rows, ero, res, scene, z0
+
+
+def test_hungr_volume_grows_exponentially_with_path_length():
+    """Hungr (eq. 2.116-2.117): dV/dl = E_s V, so V = V0 exp(E_s l) with l the path length
+    travelled (l = integral of the volume-weighted mean speed). E_s = 0.005 1/m; at l = 100 m
+    V/V0 = 1.6487 (1000 m3 -> 1648.7 m3). Asserted within 3 % at every output time and at
+    least 100 m of travel."""
+    Es = 0.005
+    rows, ero, res, scene, _ = _run(_scn({"law": "hungr", "E_s": Es}, rheo={"law": "voellmy", "mu": 0.3, "xi": 500.0},
+                                         end=16.0))
+    V0 = rows[0]["V"]
+    t = np.array([r["t"] for r in rows])
+    vb = np.array([r["vbar"] for r in rows])
+    l = np.concatenate(([0.0], np.cumsum(0.5 * (vb[1:] + vb[:-1]) * np.diff(t))))
+    V = np.array([r["V"] for r in rows])
+    assert l[-1] > 100.0
+    assert np.all(np.abs(V / (V0 * np.exp(Es * l)) - 1.0) < 0.03)
+    k = np.searchsorted(l, 100.0)
+    assert abs(V[k] / V0 / math.exp(Es * l[k]) - 1) < 0.03
+    # conservation: flow volume minus eroded bed volume
+    assert abs(V[-1] - ero.volume_eroded - V0) <= 1e-9 * V0
+
+
+def test_block_entraining_from_rest():
+    """Momentum with entrainment at rest on a frictionless plane: d(Mv)/dt = M a with
+    dM/ds = E_s M gives v^2 = (a / E_s) (1 - exp(-2 E_s s)), a = g sin(theta), s the distance
+    along the bed. Checked on the middle nodes of a long thin block within 2 %."""
+    Es = 0.02
+    th = math.radians(20.0)
+    rows, ero, res, scene, _ = _run(_scn({"law": "hungr", "E_s": Es}, slope=20.0, end=6.0, block=(20.0, 120.0), h=0.2))
+    a = G * math.sin(th)
+    x0 = rows[0]["x"]
+    mid = (x0 > 50.0) & (x0 < 90.0)
+    for r in rows[10::10]:
+        s = (r["x"][mid] - x0[mid]).mean() / math.cos(th)
+        v = r["speed"][mid].mean()
+        v_exact = math.sqrt(a / Es * (1.0 - math.exp(-2.0 * Es * s)))
+        assert abs(v / v_exact - 1.0) < 0.02, (r["t"], v, v_exact)
+    # without entrainment the same block would be faster: v^2 = 2 a s
+    assert v < math.sqrt(2 * a * s) * 0.97
+
+
+def test_nothing_erodes_outside_the_zone_or_below_its_depth():
+    """Erosion only inside [zones] erodible_depth and never deeper than it."""
+    depth = 0.05
+    rows, ero, res, scene, z0 = _run(_scn({"law": "hungr", "E_s": 0.05}, zone=(80.0, 140.0), depth=depth, end=10.0))
+    xs, _ = scene.terrain.cell_centres()
+    dz = z0[0] - scene.terrain.z[0]
+    cos = math.cos(math.radians(30.0))
+    outside = (xs < 79.5) | (xs > 140.5)
+    assert np.all(dz[outside] == 0.0)
+    assert dz.max() > 0.5 * depth / cos  # it did erode
+    assert np.all(dz <= depth / cos * (1 + 1e-12))
+    assert np.all(ero.erosion_depth() <= depth * (1 + 1e-12))
+    V0 = rows[0]["V"]
+    assert abs(rows[-1]["V"] - ero.volume_eroded - V0) <= 1e-9 * V0
+    assert abs(ero.volume_eroded - dz.sum() * scene.terrain.dx) <= 1e-9 * V0
+
+
+@pytest.mark.parametrize("law", [{"law": "egashira", "K": 0.01, "C_star": 0.6, "c": 0.5, "phi_deg": 30.0},
+                                 {"law": "blanc", "K": 0.01}])
+def test_other_laws_conserve_and_stay_in_the_layer(law):
+    rows, ero, res, scene, z0 = _run(_scn(law, slope=35.0, depth=0.2, end=4.0))
+    V0 = rows[0]["V"]
+    assert ero.volume_eroded > 0
+    assert abs(rows[-1]["V"] - ero.volume_eroded - V0) <= 1e-9 * V0
+    assert np.all(ero.erosion_depth() <= 0.2 * (1 + 1e-12))
+
+
+def test_bad_erosion_input():
+    with pytest.raises(ScenarioError) as e:
+        _scn({"law": "nope"})
+    assert e.value.field == "model.erosion"
+    scn = load_scenario({
+        "scenario": {"end_time": 1.0, "dimension": 1}, "terrain": {"kind": "plane", "length": 50.0},
+        "release": {"box": {"x": [1.0, 5.0], "thickness": 1.0}},
+        "zones": {"erodible_depth": [{"x": [0.0, 50.0], "thickness": -1.0}]}})
+    with pytest.raises(InputRasterError) as e:
+        api.inspect(scn)
+    assert e.value.field == "zones.erodible_depth"
