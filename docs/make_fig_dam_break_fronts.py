@@ -52,7 +52,7 @@ def main() -> None:
             ax.plot(t, x, styles[key], color=color, lw=1.8, label=lab)
             print(f"{name:40s} {key:7s} front at {t[-1]:.1f} s: {x[-1]:.2f} m")
     ax.axhline(15.0, color="0.7", lw=0.8, ls=":")
-    ax.text(0.02, 15.3, "dam (x = 15 m)", color="0.4", fontsize=8)
+    ax.text(1.6, 14.3, "dam (x = 15 m)", color="0.4", fontsize=8)
     for y, lab in ((28.0, "thesis one phase 28 m"), (31.0, "thesis low 31 m"), (36.0, "thesis high 36 m")):
         ax.plot([2.0], [y], marker="<", color="0.3", ms=6)
         ax.text(1.97, y + 0.4, lab, ha="right", fontsize=7, color="0.3")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
@@ -59,7 +60,7 @@ class TerrainSection(_Strict):
     @model_validator(mode="after")
     def _one(self):
         if (self.dtm is None) == (self.kind is None):
-            raise ValueError("give exactly one of terrain.dtm (a GeoTIFF) or terrain.kind (generated)")
+            raise ValueError("terrain.dtm: give exactly one of terrain.dtm (a GeoTIFF) or terrain.kind (generated)")
         if self.kind == "flume" and not self.segments:
             raise ValueError("terrain.segments: a flume needs at least one segment")
         return self
@@ -92,11 +93,11 @@ class ReleaseSection(_Strict):
     def _one(self):
         n = sum(v is not None for v in (self.raster, self.polygon, self.box))
         if n != 1:
-            raise ValueError("give exactly one of release.raster, release.polygon or release.box")
+            raise ValueError("release.box: give exactly one of release.raster, release.polygon or release.box")
         if self.box is not None and not self.box.thickness > 0:
-            raise ValueError("release.box.thickness must be > 0")
+            raise ValueError("release.box.thickness: must be > 0")
         if self.thickness is not None and not self.thickness > 0:
-            raise ValueError("release.thickness must be > 0")
+            raise ValueError("release.thickness: must be > 0")
         return self
 
 
@@ -123,7 +124,7 @@ class MaterialSection(_Strict):
     @model_validator(mode="after")
     def _dens(self):
         if self.rho_w > 0 and not self.rho_s > self.rho_w:
-            raise ValueError("material.rho_s must be greater than material.rho_w")
+            raise ValueError("material.rho_s: must be greater than material.rho_w")
         return self
 
 
@@ -286,6 +287,9 @@ def load_scenario(source: dict | str | Path, base_dir: Path | str | None = None)
         err = e.errors()[0]
         loc = _loc(err)
         msg = err.get("msg", "invalid").removeprefix("Value error, ")
+        m = re.match(r"([a-z_]+(?:\.[A-Za-z_0-9]+)+): (.*)$", msg, re.S)
+        if m:  # a cross-field validator names its key in the message
+            loc, msg = m.group(1), m.group(2)
         if err.get("type") == "extra_forbidden":
             msg = "unknown key"
         raise ScenarioError(msg, field=loc or "scenario") from None

@@ -358,7 +358,8 @@ def time_step(P: Particles, e: _Eval, a, num: Numerics) -> float:
     if not act.any():
         return math.inf
     hsm = P.hsm[act]
-    c = np.sqrt(np.maximum(e.gp[act], 0.0) * np.maximum(P.H[act], 0.0))
+    Hw = e.hmix if getattr(e, "hmix", None) is not None else P.H  # wave speed of the mixture depth
+    c = np.sqrt(np.maximum(e.gp[act], 0.0) * np.maximum(Hw[act], 0.0))
     s = e.speed[act]
     dt1 = np.min(hsm / (s + c + 1e-12))
     vr = e.vrel[act]

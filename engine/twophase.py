@@ -15,13 +15,15 @@ in the symmetric SPH form over the node's own phase, plus the interface term
 The interaction force ``R = C (v_w - v_s)`` per unit volume is applied after each step
 pairwise between a solid node i and a fluid node j with the coupling
 ``K_ij = C(n_ij) h_ij A_i A_j W_ij`` (A = node plan area), exactly integrated over dt with
-the shared-inertia exponential::
+the shared-inertia exponential (``K_ij`` carries the kernel's lattice normalization)::
 
     J_ij = K_ij (v_j - v_i) (1 - exp(-lambda_ij dt)) / lambda_ij,
     lambda_ij = K_i / m_i + K_j / m_j,  K_i = sum_j K_ij
 
 ``J_ij`` acts on i and ``-J_ij`` on j, so momentum is exchanged equal and opposite to
-round-off; every node moves at most to its partners' mean (stable for any stiffness);
+round-off; where a node's partners differ (edges, fronts) the pair's impulse is scaled by
+``1 / max(1, Fmax_i, Fmax_j)`` (``F_i = sum_j K_ij phi_ij / m_i``, ``Fmax_i`` the largest
+``F_i + F_j`` over i's partners), so no pair overshoots (stable for any stiffness);
 and for uniform fields the relative velocity relaxes exactly as ``exp(-t/tau)``,
 ``1/tau = C (1/((1-n) rho_s) + 1/(n rho_w))``.
 """
@@ -161,7 +163,7 @@ def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha
 
 
 @njit(cache=True, inline="always")
-def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams):
+def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale):
     dx = x[i, 0] - x[j, 0]
     dy = x[i, 1] - x[j, 1]
     r2 = dx * dx + dy * dy
@@ -174,11 +176,11 @@ def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams):
     elif nn > 1.0 - 1e-6:
         nn = 1.0 - 1e-6
     C = drag_coeff(law_id, nn, dparams)
-    return C * 0.5 * (hmix[i] + hmix[j]) * A[i] * A[j] * W(kernel_id, math.sqrt(r2), hij, dim)
+    return C * 0.5 * (hmix[i] + hmix[j]) * A[i] * A[j] * W(kernel_id, math.sqrt(r2), hij, dim) * scale
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams,
+def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
                 start, index, xmin, ymin, size, ncx, ncy, Ktot):
     sup = support(kernel_id)
     for i in prange(nreal):
@@ -195,13 +197,72 @@ def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id
                     j = index[k]
                     if j >= nreal or phase[j] == phase[i] or not active[j]:
                         continue
-                    s += _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams)
+                    s += _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
         Ktot[i] = s
 
 
 @njit(parallel=True, fastmath=False, cache=True)
+def drag_fractions(x, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
+                   Ktot, dt, start, index, xmin, ymin, size, ncx, ncy, Ftot):
+    """F_i = sum_j K_ij phi_ij / m_i: the fraction of the way node i moves toward its partners."""
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        Ftot[i] = 0.0
+        if not active[i] or Ktot[i] <= 0.0:
+            continue
+        ix = int(math.floor((x[i, 0] - xmin) / size))
+        iy = int(math.floor((x[i, 1] - ymin) / size))
+        li = Ktot[i] / mass[i]
+        s = 0.0
+        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
+            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+                cc = cy * ncx + cx
+                for k in range(start[cc], start[cc + 1]):
+                    j = index[k]
+                    if j >= nreal or phase[j] == phase[i] or not active[j] or Ktot[j] <= 0.0:
+                        continue
+                    K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
+                    if K <= 0.0:
+                        continue
+                    lam = li + Ktot[j] / mass[j]
+                    z = lam * dt
+                    phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
+                    s += K * phi
+        Ftot[i] = s / mass[i]
+
+
+@njit(parallel=True, fastmath=False, cache=True)
+def drag_fmax(x, hsm, phase, active, nreal, kernel_id, Ktot, Ftot, start, index, xmin, ymin, size, ncx, ncy, Fmax):
+    """Fmax_i = max over partners j of F_i + F_j (the pair limiter of drag_exchange)."""
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        Fmax[i] = 0.0
+        if not active[i] or Ktot[i] <= 0.0:
+            continue
+        ix = int(math.floor((x[i, 0] - xmin) / size))
+        iy = int(math.floor((x[i, 1] - ymin) / size))
+        m = 0.0
+        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
+            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+                cc = cy * ncx + cx
+                for k in range(start[cc], start[cc + 1]):
+                    j = index[k]
+                    if j >= nreal or phase[j] == phase[i] or not active[j] or Ktot[j] <= 0.0:
+                        continue
+                    dx = x[i, 0] - x[j, 0]
+                    dy = x[i, 1] - x[j, 1]
+                    hij = 0.5 * (hsm[i] + hsm[j])
+                    if dx * dx + dy * dy >= (sup * hij) ** 2:
+                        continue
+                    f = Ftot[i] + Ftot[j]
+                    if f > m:
+                        m = f
+        Fmax[i] = m
+
+
+@njit(parallel=True, fastmath=False, cache=True)
 def drag_exchange(x, v, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id,
-                  dparams, Ktot, dt, start, index, xmin, ymin, size, ncx, ncy, dv, impulse):
+                  dparams, scale, Ktot, Ftot, Fmax, dt, start, index, xmin, ymin, size, ncx, ncy, dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check)."""
     sup = support(kernel_id)
     for i in prange(nreal):
@@ -223,12 +284,17 @@ def drag_exchange(x, v, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, 
                     j = index[k]
                     if j >= nreal or phase[j] == phase[i] or not active[j] or Ktot[j] <= 0.0:
                         continue
-                    K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams)
+                    K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
                     if K <= 0.0:
                         continue
                     lam = li + Ktot[j] / mass[j]
                     z = lam * dt
                     phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
+                    # symmetric limiter: no pair moves its nodes past each other (the pair's
+                    # impulse is scaled by 1 / max(1, Fmax_i, Fmax_j); 1 in uniform interiors)
+                    ff = max(Fmax[i], Fmax[j])
+                    if ff > 1.0:
+                        phi /= ff
                     jx += K * (v[j, 0] - v[i, 0]) * phi
                     jy += K * (v[j, 1] - v[i, 1]) * phi
         impulse[i, 0] = jx

@@ -53,9 +53,9 @@ def evaluate2(P, x, v, H_prev, terrain, walls, phys, num, pb):
         H_w = np.where(solid, H_oth, H_own)
         por = np.where(hmix > 0, H_w / np.maximum(hmix, 1e-300), 0.0)
     dp = np.where(solid, pb, pb_oth)
-    # buoyancy of the grains: the pore water filling the skeleton (up to its pore volume)
-    n0 = phys.n0
-    buoy = np.where(solid, np.minimum(H_oth, H_own * n0 / max(1.0 - n0, 1e-12)), 0.0)
+    # buoyancy of the grains (Archimedes): the water displaced by the submerged solid volume,
+    # so the contacts carry (rho_s - rho_w) g h_s as in a saturated one-phase mixture
+    buoy = np.where(solid, np.minimum(H_oth, H_own), 0.0)
     e = _Eval(n)
     law_ids, params2, rho_f = phys.laws()
     drained_grid = phys.drained if phys.drained is not None else np.zeros((1, 1), np.int8)
@@ -104,12 +104,18 @@ def drag_step(P, e, phys, num, dt):
     amax = float(P.hsm[P.active].max()) if P.active.any() else float(P.hsm.max())
     cl = neighbours.build(P.x, sup * amax, P.active)
     Kt = np.empty(n)
+    sc = num.kernel_scale
     twophase.drag_totals(P.x, A, e.hmix, e.por, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim,
-                         phys.drag_law, phys.drag_params, *cl.unpack(), Kt)
+                         phys.drag_law, phys.drag_params, sc, *cl.unpack(), Kt)
+    Ft = np.empty(n)
+    twophase.drag_fractions(P.x, mass, A, e.hmix, e.por, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim,
+                            phys.drag_law, phys.drag_params, sc, Kt, dt, *cl.unpack(), Ft)
+    Fm = np.empty(n)
+    twophase.drag_fmax(P.x, P.hsm, P.phase, P.active, n, num.kernel_id, Kt, Ft, *cl.unpack(), Fm)
     dv = np.empty((n, 2))
     imp = np.empty((n, 2))
     twophase.drag_exchange(P.x, P.v, mass, A, e.hmix, e.por, P.hsm, P.phase, P.active, n, num.kernel_id,
-                           num.dim, phys.drag_law, phys.drag_params, Kt, dt, *cl.unpack(), dv, imp)
+                           num.dim, phys.drag_law, phys.drag_params, sc, Kt, Ft, Fm, dt, *cl.unpack(), dv, imp)
     P.v = P.v + dv
     if num.dim == 1:
         P.v[:, 1] = 0.0
