@@ -3,8 +3,8 @@
     python scenarios/data/make_standins.py     # rewrites the GeoTIFFs beside this file
 
 * Yu Tung Road-like (Hong Kong 2008): a channelized hillside on a 325 x 88 grid at 2 m
-  (650 m x 176 m), EPSG:2326; a V-shaped channel 3 m deep down the middle, slopes from 30 deg at
-  the top to 6 deg at the toe; a ~3000 m3 release at the head; 0.05 m of erodible bed in the
+  (650 m x 176 m), EPSG:2326; a V-shaped channel 3 m deep down the middle, slopes from 26 deg at
+  the top to 2 deg at the toe; a ~3000 m3 release at the head; 0.05 m of erodible bed in the
   channel between 50 and 500 m.
 * Johnsons Landing-like (BC 2012): a steep channel (~32 deg) with a 70 deg bend to the right,
   a mid channel (~20 deg), then a bench (~4 deg), on 10 m cells, EPSG:26911; a ~320,000 m3
@@ -40,8 +40,8 @@ def yu_tung():
     x0, ytop = 835000.0, 815176.0  # Hong Kong 1980 Grid, plausible coordinates
     xs = (np.arange(nx) + 0.5) * cell  # along the slope, 0 at the top
     ys = (np.arange(ny) + 0.5) * cell - 88.0  # across, channel at 0 (north-up rows below)
-    # slope angle decreasing linearly from 30 to 6 deg along the 650 m
-    ang = np.radians(30.0 - 24.0 * xs / xs[-1])
+    # slope angle decreasing linearly from 26 to 2 deg along the 650 m
+    ang = np.radians(26.0 - 24.0 * xs / xs[-1])
     z_prof = np.concatenate(([0.0], np.cumsum(np.tan(ang[:-1]) * cell)))
     z_prof = z_prof[-1] - z_prof + 20.0
     Y = ys[::-1][:, None]  # north-up rows
@@ -52,7 +52,7 @@ def yu_tung():
     rel = np.zeros_like(z)
     X = xs[None, :]
     box = (X > 10) & (X < 50) & (np.abs(Y) < 14)
-    rel[box] = 3000.0 / (box.sum() * cell * cell) * np.cos(np.radians(29.5))  # normal thickness
+    rel[box] = 3000.0 / (box.sum() * cell * cell) * np.cos(np.radians(25.5))  # normal thickness
     _write(HERE / "yu_tung_like_release.tif", rel, x0, ytop, cell, "EPSG:2326")
     ero = np.where((np.abs(Y) < 10) & (X > 50) & (X < 500), 0.05, 0.0)
     _write(HERE / "yu_tung_like_erodible.tif", ero, x0, ytop, cell, "EPSG:2326")
