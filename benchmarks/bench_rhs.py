@@ -93,10 +93,11 @@ def cold(n: int, threads: int) -> float:
     """First evaluation in a fresh interpreter with an empty Numba cache."""
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, NUMBA_CACHE_DIR=d, NUMBA_NUM_THREADS=str(max(threads, 1)))
-        code = ("import time,sys; sys.path.insert(0, %r); t=time.perf_counter();"
+        root = str(Path(__file__).resolve().parent.parent)
+        code = (f"import time,sys; sys.path.insert(0, {root!r}); t=time.perf_counter();"
                 "from benchmarks.bench_rhs import setup; from engine.solver import evaluate;"
-                "s,ph,nu,P=setup(%d); evaluate(P,P.x,P.v,P.H,s.terrain,s.walls,ph,nu,P.pb);"
-                "print(time.perf_counter()-t)") % (str(Path(__file__).resolve().parent.parent), n)
+                f"s,ph,nu,P=setup({n}); evaluate(P,P.x,P.v,P.H,s.terrain,s.walls,ph,nu,P.pb);"
+                "print(time.perf_counter()-t)")
         out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
         return float(out.stdout.strip().splitlines()[-1])
 

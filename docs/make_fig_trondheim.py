@@ -16,8 +16,8 @@ import numpy as np  # noqa: E402
 
 from engine import api  # noqa: E402
 from engine.config import load_scenario  # noqa: E402
-from engine.scene import build_scene  # noqa: E402
 from engine.outputs import Recorder  # noqa: E402
+from engine.scene import build_scene  # noqa: E402
 from engine.solver import simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,7 +45,7 @@ def run(case, keep=False):
 def main():
     out = {c: run(c, keep=(c == "rack")) for c in ("none", "plate", "rack")}
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    for ax, c in zip(axes, out):
+    for ax, c in zip(axes, out, strict=True):
         scene, rec, s, _, _ = out[c]
         x0, x1, y0, y1 = scene.terrain.extent()
         dep = np.where(rec.last["depth"] > 1e-3, rec.last["depth"], np.nan) * 100

@@ -1,6 +1,7 @@
 """SPH kernels and their radial derivatives, normalized in 1D and 2D (thesis 4.2, eq. 4.14).
 
-``kernel_id``: 0 cubic spline (support 2 h), 1 quartic spline (support 2 h, eq. 4.14),
+``kernel_id``: 0 cubic spline (support 2 h), 1 the thesis's "quartic spline" of eq. 4.14
+(the fifth-degree spline of Morris, support 3 h, C = 1/120 in 1D and 7/(478 pi) in 2D),
 2 Gaussian cut at 3 h (renormalized over its truncated support).
 All functions take ``q = r / h``, ``h`` and ``dim`` and return W (1/m^dim) or dW/dr.
 """
@@ -12,7 +13,7 @@ import math
 from numba import njit
 
 KERNELS = {"cubic": 0, "quartic": 1, "gaussian": 2}
-SUPPORT = {0: 2.0, 1: 2.0, 2: 3.0}
+SUPPORT = {0: 2.0, 1: 3.0, 2: 3.0}
 
 # Gaussian truncated at q = 3: normalizations of the truncated integral.
 _ERF3 = math.erf(3.0)
@@ -21,7 +22,7 @@ _G2 = 1.0 - math.exp(-9.0)
 
 @njit(cache=True, inline="always")
 def support(kernel_id):
-    return 3.0 if kernel_id == 2 else 2.0
+    return 2.0 if kernel_id == 0 else 3.0
 
 
 @njit(cache=True, inline="always")
@@ -29,7 +30,7 @@ def norm(kernel_id, h, dim):
     if kernel_id == 0:
         return 2.0 / (3.0 * h) if dim == 1 else 10.0 / (7.0 * math.pi * h * h)
     elif kernel_id == 1:
-        return 1.0 / h if dim == 1 else 15.0 / (7.0 * math.pi * h * h)
+        return 1.0 / (120.0 * h) if dim == 1 else 7.0 / (478.0 * math.pi * h * h)
     else:
         return 1.0 / (math.sqrt(math.pi) * h * _ERF3) if dim == 1 else 1.0 / (math.pi * h * h * _G2)
 
@@ -45,8 +46,13 @@ def w_q(kernel_id, q):
             return 0.25 * t * t * t
         return 0.0
     elif kernel_id == 1:
-        if q < 2.0:
-            return 2.0 / 3.0 - 9.0 / 8.0 * q * q + 19.0 / 24.0 * q ** 3 - 5.0 / 32.0 * q ** 4
+        if q < 3.0:
+            a = (3.0 - q) ** 5
+            if q < 2.0:
+                a -= 6.0 * (2.0 - q) ** 5
+                if q < 1.0:
+                    a += 15.0 * (1.0 - q) ** 5
+            return a
         return 0.0
     else:
         if q < 3.0:
@@ -65,8 +71,13 @@ def dw_q(kernel_id, q):
             return -0.75 * t * t
         return 0.0
     elif kernel_id == 1:
-        if q < 2.0:
-            return -9.0 / 4.0 * q + 19.0 / 8.0 * q * q - 5.0 / 8.0 * q ** 3
+        if q < 3.0:
+            a = -5.0 * (3.0 - q) ** 4
+            if q < 2.0:
+                a += 30.0 * (2.0 - q) ** 4
+                if q < 1.0:
+                    a -= 75.0 * (1.0 - q) ** 4
+            return a
         return 0.0
     else:
         if q < 3.0:

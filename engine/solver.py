@@ -32,6 +32,7 @@ from engine.errors import NumericalInstability
 from engine.integrators import TABLEAUX, project_friction
 from engine.kernels import SUPPORT
 from engine.rheology import basal_tau
+from engine.terrain import sample_point
 
 
 class Cancelled(Exception):
@@ -154,31 +155,9 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
             continue
         px = x[i, 0]
         py = x[i, 1]
-        # bilinear sample of z and derivatives (inline of terrain.sample_point)
+        sample_point(derivs, x0, y0, dx, dy, px, py, tmp)
         fx = (px - x0) / dx
         fy = (py - y0) / dy if ny > 1 else 0.0
-        ix = int(math.floor(fx))
-        iy = int(math.floor(fy))
-        if ix < 0:
-            ix, tx = 0, 0.0
-        elif ix >= nx - 1:
-            ix, tx = max(nx - 2, 0), 1.0 if nx > 1 else 0.0
-        else:
-            tx = fx - ix
-        if ny == 1:
-            iy, ty = 0, 0.0
-        elif iy < 0:
-            iy, ty = 0, 0.0
-        elif iy >= ny - 1:
-            iy, ty = ny - 2, 1.0
-        else:
-            ty = fy - iy
-        ix1 = min(ix + 1, nx - 1)
-        iy1 = min(iy + 1, ny - 1)
-        for k in range(6):
-            a = derivs[k, iy, ix] * (1 - tx) + derivs[k, iy, ix1] * tx
-            b = derivs[k, iy1, ix] * (1 - tx) + derivs[k, iy1, ix1] * tx
-            tmp[k] = a * (1 - ty) + b * ty
         zx = tmp[1]
         zy = tmp[2]
         g2 = zx * zx + zy * zy
@@ -314,11 +293,10 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
         X = np.concatenate((x, gx))
         V = np.concatenate((v, gv))
         M = np.concatenate((P.M, P.M[src]))
-        Hp = np.concatenate((H_prev, H_prev[src]))
         HS = np.concatenate((hsm, hsm[src]))
         act = np.concatenate((active, np.ones(src.shape[0], np.bool_)))
     else:
-        X, V, M, Hp, HS, act = x, v, P.M, H_prev, hsm, active
+        X, V, M, HS, act = x, v, P.M, hsm, active
     amax = float(hsm[active].max()) if active.any() else float(hsm.max())
     cl = neighbours.build(X, sup * amax, act)
     cells = cl.unpack()

@@ -1,7 +1,6 @@
 """Bad input through the `runout` CLI (issue 2): a clear error naming the field, exit code 2,
 and no output folder left behind."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -53,7 +53,7 @@ def test_fd_matches_cosine_on_static_layer():
     assert ch_fd["pore_pressure"] == "fd" and ch_co["pore_pressure"] == "cosine"
     mid = slice(10, 30)  # interior nodes away from the walls
     p0 = fd[0][1][mid].mean()
-    for (t, pf, hf, _), (_, pc, hc, _) in zip(fd[1:], co[1:]):
+    for (t, pf, _hf, _), (_, pc, hc, _) in zip(fd[1:], co[1:], strict=True):
         a, b = pf[mid].mean(), pc[mid].mean()
         assert abs(a - b) <= 0.01 * p0, (t, a, b)
         beta = math.pi ** 2 * c_v / (4 * hc[mid].mean() ** 2)
