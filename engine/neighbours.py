@@ -17,14 +17,15 @@ from numba import njit, prange
 class CellList:
     """Arrays of one cell list; passed to kernels unpacked (see ``unpack``)."""
 
-    __slots__ = ("start", "index", "xmin", "ymin", "size", "ncx", "ncy")
+    __slots__ = ("start", "index", "xmin", "ymin", "size", "ncx", "ncy", "reach")
 
-    def __init__(self, start, index, xmin, ymin, size, ncx, ncy):
+    def __init__(self, start, index, xmin, ymin, size, ncx, ncy, reach=1):
         self.start, self.index = start, index
         self.xmin, self.ymin, self.size, self.ncx, self.ncy = xmin, ymin, size, ncx, ncy
+        self.reach = reach
 
     def unpack(self):
-        return self.start, self.index, self.xmin, self.ymin, self.size, self.ncx, self.ncy
+        return self.start, self.index, self.xmin, self.ymin, self.size, self.ncx, self.ncy, self.reach
 
 
 @njit(cache=True)
@@ -55,23 +56,27 @@ def _bin(x, active, xmin, ymin, size, ncx, ncy):
     return counts, index
 
 
-def build(x: np.ndarray, size: float, active: np.ndarray | None = None) -> CellList:
-    """Cell list of positions ``x`` (N, 2) with cell ``size`` (>= support radius)."""
+def build(x: np.ndarray, radius: float, active: np.ndarray | None = None, reach: int = 1) -> CellList:
+    """Cell list of positions ``x`` (N, 2) for interaction radii up to ``radius``: cells of
+    size ``radius / reach``, visited ``reach`` cells either side. reach = 2 (5 x 5 cells) scans
+    ~30 % fewer candidates but measured no faster here (benchmarks/bench_rhs.py), so 1 is the
+    default."""
+    size = radius / reach
     if active is None:
         active = np.ones(x.shape[0], np.bool_)
     if x.shape[0] == 0 or not active.any():
-        return CellList(np.zeros(2, np.int64), np.zeros(0, np.int64), 0.0, 0.0, size, 1, 1)
+        return CellList(np.zeros(2, np.int64), np.zeros(0, np.int64), 0.0, 0.0, size, 1, 1, reach)
     xa = x[active]
     xmin, ymin = xa[:, 0].min() - 1e-9, xa[:, 1].min() - 1e-9
     ncx = max(1, int(math.floor((xa[:, 0].max() - xmin) / size)) + 1)
     ncy = max(1, int(math.floor((xa[:, 1].max() - ymin) / size)) + 1)
     # Guard against pathological spreads (a handful of particles far apart).
-    while ncx * ncy > 4 * x.shape[0] + 1024:
+    while ncx * ncy > 4 * reach * reach * x.shape[0] + 1024:
         size *= 1.5
         ncx = max(1, int(math.floor((xa[:, 0].max() - xmin) / size)) + 1)
         ncy = max(1, int(math.floor((xa[:, 1].max() - ymin) / size)) + 1)
     start, index = _bin(x, active, xmin, ymin, size, ncx, ncy)
-    return CellList(start, index, xmin, ymin, size, ncx, ncy)
+    return CellList(start, index, xmin, ymin, size, ncx, ncy, reach)
 
 
 @njit(cache=True, inline="always")
@@ -82,14 +87,14 @@ def cell_of(px, py, xmin, ymin, size, ncx, ncy):
 
 
 @njit(parallel=True, cache=True)
-def count_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, out):
+def count_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach, out):
     """Number of neighbours j != i within ``radius[i]`` of each query particle i < nq."""
     for i in prange(nq):
         ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
         c = 0
         r2 = radius[i] * radius[i]
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -103,15 +108,15 @@ def count_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, out):
 
 
 @njit(cache=True)
-def _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, out):
+def _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach, out):
     # serial twin of count_pairs: a cached serial function calling a cached parallel one
     # can crash numba 0.68 when the caches were written by different processes
     for i in range(nq):
         ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
         c = 0
         r2 = radius[i] * radius[i]
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -125,17 +130,17 @@ def _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, out):
 
 
 @njit(cache=True)
-def list_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy):
+def list_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach):
     """All (i, j), i < nq, j != i, |x_i - x_j| < radius[i], as an (M, 2) array."""
     counts = np.zeros(nq, np.int64)
-    _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, counts)
+    _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach, counts)
     out = np.empty((counts.sum(), 2), np.int64)
     p = 0
     for i in range(nq):
         ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
         r2 = radius[i] * radius[i]
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]

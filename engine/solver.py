@@ -322,7 +322,8 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
                      phys.rho_w, drained_grid,
                      e.gp, e.fg, e.f, e.hn, e.cos, e.speed, e.grad, e.gn, e.drained)
     gp_all = np.concatenate((e.gp, e.gp[src])) if src.shape[0] else e.gp
-    sph.pressure_forces(X, V, M, Hall, HS, gp_all, act, n, num.kernel_id, num.dim, num.alpha,
+    cw = np.sqrt(np.maximum(gp_all, 0.0) * np.maximum(Hall, 0.0))
+    sph.pressure_forces(X, V, M, Hall, HS, gp_all, cw, act, n, num.kernel_id, num.dim, num.alpha,
                         *cells, e.accp, e.dHdt, e.vrel)
     a = np.empty((n, 2))
     combine(e.accp, e.fg, e.grad, active, a)

@@ -20,7 +20,7 @@ from engine.kernels import W, dWdr, support
 
 @njit(parallel=True, fastmath=True, cache=True)
 def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale,
-          start, index, xmin, ymin, size, ncx, ncy, out, out_sum):
+          start, index, xmin, ymin, size, ncx, ncy, reach, out, out_sum):
     """out = sum_j M_j W_ij / sum_j inv_prev_j W_ij (Shepard, eq. 4.80) or the plain sum
     (eq. 4.65) times ``scale``; out_sum always receives the plain sum times ``scale``
     (``scale`` = 1 / the kernel's lattice sum, so a uniform layer reads its true depth). inv_prev_j = M_j / H_j of the
@@ -38,8 +38,8 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale,
         iy = int(math.floor((yi - ymin) / size))
         num = 0.0
         den = 0.0
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -60,9 +60,10 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale,
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def pressure_forces(x, v, M, H, hsm, gp, active, nreal, kernel_id, dim, alpha,
-                    start, index, xmin, ymin, size, ncx, ncy, acc, dHdt, vrel):
-    """acc[i] = -sum_j M_j (P_i/H_i^2 + P_j/H_j^2 + Pi_ij) gradW_ij (generalized plan force)."""
+def pressure_forces(x, v, M, H, hsm, gp, cw, active, nreal, kernel_id, dim, alpha,
+                    start, index, xmin, ymin, size, ncx, ncy, reach, acc, dHdt, vrel):
+    """acc[i] = -sum_j M_j (P_i/H_i^2 + P_j/H_j^2 + Pi_ij) gradW_ij (generalized plan force);
+    cw = sqrt(g_p H), the wave speed of the artificial viscosity."""
     sup = support(kernel_id)
     for i in prange(nreal):
         acc[i, 0] = 0.0
@@ -76,15 +77,16 @@ def pressure_forces(x, v, M, H, hsm, gp, active, nreal, kernel_id, dim, alpha,
         vxi = v[i, 0]
         vyi = v[i, 1]
         pi_ = 0.5 * gp[i]
-        ci = math.sqrt(max(gp[i], 0.0) * H[i])
+        ci = cw[i]
+        hi = hsm[i]
         ix = int(math.floor((xi - xmin) / size))
         iy = int(math.floor((yi - ymin) / size))
         ax = 0.0
         ay = 0.0
         dh = 0.0
         vr = 0.0
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -93,8 +95,9 @@ def pressure_forces(x, v, M, H, hsm, gp, active, nreal, kernel_id, dim, alpha,
                     dx = xi - x[j, 0]
                     dy = yi - x[j, 1]
                     r2 = dx * dx + dy * dy
-                    hij = 0.5 * (hsm[i] + hsm[j])
-                    if r2 >= (sup * hij) ** 2 or r2 == 0.0 or H[j] <= 0.0:
+                    hij = 0.5 * (hi + hsm[j])
+                    rs = sup * hij
+                    if r2 >= rs * rs or r2 == 0.0 or H[j] <= 0.0:
                         continue
                     r = math.sqrt(r2)
                     dw = dWdr(kernel_id, r, hij, dim) / r
@@ -106,8 +109,7 @@ def pressure_forces(x, v, M, H, hsm, gp, active, nreal, kernel_id, dim, alpha,
                     vdotr = dvx * dx + dvy * dy
                     if vdotr < 0.0 and alpha > 0.0:
                         mu = hij * vdotr / (r2 + 0.01 * hij * hij)
-                        cj = math.sqrt(max(gp[j], 0.0) * H[j])
-                        term += -alpha * 0.5 * (ci + cj) * mu / (0.5 * (H[i] + H[j]))
+                        term -= alpha * (ci + cw[j]) * mu / (H[i] + H[j])
                     ax -= M[j] * term * gx
                     ay -= M[j] * term * gy
                     dh += M[j] * (dvx * gx + dvy * gy)
@@ -122,7 +124,7 @@ def pressure_forces(x, v, M, H, hsm, gp, active, nreal, kernel_id, dim, alpha,
 
 @njit(parallel=True, fastmath=True, cache=True)
 def interpolate(x, nq, xs, M, hsm, values, kernel_id, dim,
-                start, index, xmin, ymin, size, ncx, ncy, out_sum, out_w):
+                start, index, xmin, ymin, size, ncx, ncy, reach, out_sum, out_w):
     """At query points x[:nq]: out_sum = sum_j M_j W values_j ; out_w = sum_j M_j W."""
     sup = support(kernel_id)
     nv = values.shape[1]
@@ -134,8 +136,8 @@ def interpolate(x, nq, xs, M, hsm, values, kernel_id, dim,
         yi = x[i, 1]
         ix = int(math.floor((xi - xmin) / size))
         iy = int(math.floor((yi - ymin) / size))
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 if cx < 0 or cy < 0:
                     continue
                 cc = cy * ncx + cx

@@ -40,7 +40,7 @@ from engine.kernels import W, dWdr, support
 
 @njit(parallel=True, fastmath=True, cache=True)
 def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard, scale,
-           start, index, xmin, ymin, size, ncx, ncy,
+           start, index, xmin, ymin, size, ncx, ncy, reach,
            H_own, Hsum_own, H_oth, v_oth, pb_oth):
     sup = support(kernel_id)
     for i in prange(nreal):
@@ -64,8 +64,8 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
         ovx = 0.0
         ovy = 0.0
         opb = 0.0
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -97,7 +97,7 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
 
 @njit(parallel=True, fastmath=True, cache=True)
 def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha, cwave,
-            start, index, xmin, ymin, size, ncx, ncy, acc, dHdt, vrel, gradn):
+            start, index, xmin, ymin, size, ncx, ncy, reach, acc, dHdt, vrel, gradn):
     """Own-phase symmetric pressure force with P/H^2 = Pd, viscosity, continuity, grad(n_a)."""
     sup = support(kernel_id)
     for i in prange(nreal):
@@ -120,8 +120,8 @@ def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha
         vr = 0.0
         gnx = 0.0
         gny = 0.0
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -180,7 +180,7 @@ def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale):
 
 @njit(parallel=True, fastmath=False, cache=True)
 def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
-                start, index, xmin, ymin, size, ncx, ncy, Ktot):
+                start, index, xmin, ymin, size, ncx, ncy, reach, Ktot):
     sup = support(kernel_id)
     for i in prange(nreal):
         Ktot[i] = 0.0
@@ -189,8 +189,8 @@ def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id
         ix = int(math.floor((x[i, 0] - xmin) / size))
         iy = int(math.floor((x[i, 1] - ymin) / size))
         s = 0.0
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -202,7 +202,7 @@ def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id
 
 @njit(parallel=True, fastmath=False, cache=True)
 def drag_fractions(x, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
-                   Ktot, dt, start, index, xmin, ymin, size, ncx, ncy, Ftot):
+                   Ktot, dt, start, index, xmin, ymin, size, ncx, ncy, reach, Ftot):
     """F_i = sum_j K_ij phi_ij / m_i: the fraction of the way node i moves toward its partners."""
     sup = support(kernel_id)
     for i in prange(nreal):
@@ -213,8 +213,8 @@ def drag_fractions(x, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, di
         iy = int(math.floor((x[i, 1] - ymin) / size))
         li = Ktot[i] / mass[i]
         s = 0.0
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -231,7 +231,7 @@ def drag_fractions(x, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, di
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_fmax(x, hsm, phase, active, nreal, kernel_id, Ktot, Ftot, start, index, xmin, ymin, size, ncx, ncy, Fmax):
+def drag_fmax(x, hsm, phase, active, nreal, kernel_id, Ktot, Ftot, start, index, xmin, ymin, size, ncx, ncy, reach, Fmax):
     """Fmax_i = max over partners j of F_i + F_j (the pair limiter of drag_exchange)."""
     sup = support(kernel_id)
     for i in prange(nreal):
@@ -241,8 +241,8 @@ def drag_fmax(x, hsm, phase, active, nreal, kernel_id, Ktot, Ftot, start, index,
         ix = int(math.floor((x[i, 0] - xmin) / size))
         iy = int(math.floor((x[i, 1] - ymin) / size))
         m = 0.0
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
@@ -261,7 +261,7 @@ def drag_fmax(x, hsm, phase, active, nreal, kernel_id, Ktot, Ftot, start, index,
 
 @njit(parallel=True, fastmath=False, cache=True)
 def drag_exchange(x, v, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id,
-                  dparams, scale, Ktot, Ftot, Fmax, dt, start, index, xmin, ymin, size, ncx, ncy, dv, impulse):
+                  dparams, scale, Ktot, Ftot, Fmax, dt, start, index, xmin, ymin, size, ncx, ncy, reach, dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check)."""
     sup = support(kernel_id)
     for i in prange(nreal):
@@ -276,8 +276,8 @@ def drag_exchange(x, v, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, 
         jx = 0.0
         jy = 0.0
         li = Ktot[i] / mass[i]
-        for cy in range(max(iy - 1, 0), min(iy + 2, ncy)):
-            for cx in range(max(ix - 1, 0), min(ix + 2, ncx)):
+        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
                 for k in range(start[cc], start[cc + 1]):
                     j = index[k]
