@@ -1,0 +1,43 @@
+"""Dependencies point one way (HOUSE_STYLE 6): rasterio and xarray only in engine/io.py;
+the engine never imports the service or the worker; the service never imports the numerics
+(engine.solver, numba) nor the worker's Celery tasks module directly at import time."""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            out.add(node.module)
+    return out
+
+
+def test_engine_io_boundary():
+    for f in (ROOT / "engine").glob("*.py"):
+        mods = _imports(f)
+        if f.name != "io.py":
+            assert not any(m.split(".")[0] in ("rasterio", "xarray", "h5netcdf", "affine") for m in mods), f
+        if f.name == "cli.py":
+            continue  # the `runout` entry point registers the service's subcommands (lazily)
+        assert not any(m.split(".")[0] in ("service", "worker", "fastapi", "celery") for m in mods), f
+
+
+def test_service_does_not_import_numerics():
+    for f in (ROOT / "service").glob("*.py"):
+        mods = _imports(f)
+        assert not any(m.split(".")[0] in ("numba",) or m.startswith("engine.solver") or
+                       m.startswith("engine.sph") or m.startswith("engine.twophase") for m in mods), f
+
+
+def test_worker_uses_the_engine_through_its_api():
+    for f in (ROOT / "worker").glob("*.py"):
+        mods = _imports(f)
+        assert not any(m.startswith("engine.solver") or m.startswith("engine.sph") for m in mods), f
+        assert not any(m.split(".")[0] == "service" for m in mods), f
