@@ -104,6 +104,7 @@ class Particles:
     por_prev: np.ndarray | None = None
     Hsum: np.ndarray | None = None  # plain-summation depth of the last accepted evaluation
     Hsum_new: np.ndarray | None = None
+    nbr_cap: int = 48  # capacity of the per-node neighbour list (grows when needed)
 
     @property
     def n(self):
@@ -307,8 +308,15 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
     inv_all = np.concatenate((inv, inv[src])) if src.shape[0] else inv
     Hall = np.empty(X.shape[0])
     Hsum = np.empty(n)
-    sph.depth(X, M, inv_all, HS, act, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
-              *cells, Hall[:n], Hsum)
+    nnb = np.empty(n, np.int32)
+    while True:
+        nbr = np.empty((n, P.nbr_cap), np.int32)
+        sph.depth(X, M, inv_all, HS, act, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
+                  *cells, Hall[:n], Hsum, nbr, nnb)
+        mx = int(nnb.max()) if n else 0
+        if mx <= P.nbr_cap:
+            break
+        P.nbr_cap = mx + 8  # more neighbours than the list holds: enlarge and redo
     if src.shape[0]:
         Hall[n:] = Hall[src]
     P.Hsum_new = Hsum
@@ -324,7 +332,7 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
     gp_all = np.concatenate((e.gp, e.gp[src])) if src.shape[0] else e.gp
     cw = np.sqrt(np.maximum(gp_all, 0.0) * np.maximum(Hall, 0.0))
     sph.pressure_forces(X, V, M, Hall, HS, gp_all, cw, act, n, num.kernel_id, num.dim, num.alpha,
-                        *cells, e.accp, e.dHdt, e.vrel)
+                        nbr, nnb, e.accp, e.dHdt, e.vrel)
     a = np.empty((n, 2))
     combine(e.accp, e.fg, e.grad, active, a)
     if num.dim == 1:

@@ -20,16 +20,21 @@ from engine.kernels import W, dWdr, support
 
 @njit(parallel=True, fastmath=True, cache=True)
 def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale,
-          start, index, xmin, ymin, size, ncx, ncy, reach, out, out_sum):
+          start, index, xmin, ymin, size, ncx, ncy, reach, out, out_sum, nbr, nnb):
     """out = sum_j M_j W_ij / sum_j inv_prev_j W_ij (Shepard, eq. 4.80) or the plain sum
     (eq. 4.65) times ``scale``; out_sum always receives the plain sum times ``scale``
-    (``scale`` = 1 / the kernel's lattice sum, so a uniform layer reads its true depth). inv_prev_j = M_j / H_j of the
-    previous plain summation (the partition-of-unity weights)."""
+    (``scale`` = 1 / the kernel's lattice sum, so a uniform layer reads its true depth);
+    inv_prev_j = M_j / H_j of the previous plain summation (the partition-of-unity weights).
+    The neighbours j != i within the support are written to nbr[i, :nnb[i]] for
+    ``pressure_forces`` (nnb may exceed nbr.shape[1]: the caller then enlarges nbr and
+    calls again)."""
     sup = support(kernel_id)
+    cap = nbr.shape[1]
     for i in prange(nreal):
         if not active[i]:
             out[i] = 0.0
             out_sum[i] = 0.0
+            nnb[i] = 0
             continue
         xi = x[i, 0]
         yi = x[i, 1]
@@ -38,6 +43,7 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale,
         iy = int(math.floor((yi - ymin) / size))
         num = 0.0
         den = 0.0
+        cnt = 0
         for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
             for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
@@ -52,6 +58,11 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale,
                         w = W(kernel_id, math.sqrt(r2), hij, dim)
                         num += M[j] * w
                         den += inv_prev[j] * w
+                        if j != i:
+                            if cnt < cap:
+                                nbr[i, cnt] = j
+                            cnt += 1
+        nnb[i] = cnt
         out_sum[i] = num * scale
         if shepard and den > 0.0:
             out[i] = num / den
@@ -61,10 +72,10 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale,
 
 @njit(parallel=True, fastmath=True, cache=True)
 def pressure_forces(x, v, M, H, hsm, gp, cw, active, nreal, kernel_id, dim, alpha,
-                    start, index, xmin, ymin, size, ncx, ncy, reach, acc, dHdt, vrel):
-    """acc[i] = -sum_j M_j (P_i/H_i^2 + P_j/H_j^2 + Pi_ij) gradW_ij (generalized plan force);
-    cw = sqrt(g_p H), the wave speed of the artificial viscosity."""
-    sup = support(kernel_id)
+                    nbr, nnb, acc, dHdt, vrel):
+    """acc[i] = -sum_j M_j (P_i/H_i^2 + P_j/H_j^2 + Pi_ij) gradW_ij (generalized plan force)
+    over the neighbour list of ``depth``; cw = sqrt(g_p H), the wave speed of the artificial
+    viscosity."""
     for i in prange(nreal):
         acc[i, 0] = 0.0
         acc[i, 1] = 0.0
@@ -79,43 +90,40 @@ def pressure_forces(x, v, M, H, hsm, gp, cw, active, nreal, kernel_id, dim, alph
         pi_ = 0.5 * gp[i]
         ci = cw[i]
         hi = hsm[i]
-        ix = int(math.floor((xi - xmin) / size))
-        iy = int(math.floor((yi - ymin) / size))
+        Hi = H[i]
         ax = 0.0
         ay = 0.0
         dh = 0.0
         vr = 0.0
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j == i:
-                        continue
-                    dx = xi - x[j, 0]
-                    dy = yi - x[j, 1]
-                    r2 = dx * dx + dy * dy
-                    hij = 0.5 * (hi + hsm[j])
-                    rs = sup * hij
-                    if r2 >= rs * rs or r2 == 0.0 or H[j] <= 0.0:
-                        continue
-                    r = math.sqrt(r2)
-                    dw = dWdr(kernel_id, r, hij, dim) / r
-                    gx = dw * dx
-                    gy = dw * dy
-                    dvx = vxi - v[j, 0]
-                    dvy = vyi - v[j, 1]
-                    term = pi_ + 0.5 * gp[j]
-                    vdotr = dvx * dx + dvy * dy
-                    if vdotr < 0.0 and alpha > 0.0:
-                        mu = hij * vdotr / (r2 + 0.01 * hij * hij)
-                        term -= alpha * (ci + cw[j]) * mu / (H[i] + H[j])
-                    ax -= M[j] * term * gx
-                    ay -= M[j] * term * gy
-                    dh += M[j] * (dvx * gx + dvy * gy)
-                    s2 = dvx * dvx + dvy * dvy
-                    if s2 > vr:
-                        vr = s2
+        for k in range(nnb[i]):
+            j = nbr[i, k]
+            Hj = H[j]
+            if Hj <= 0.0:
+                continue
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            r2 = dx * dx + dy * dy
+            if r2 == 0.0:
+                continue
+            hij = 0.5 * (hi + hsm[j])
+            r = math.sqrt(r2)
+            dw = dWdr(kernel_id, r, hij, dim) / r
+            gx = dw * dx
+            gy = dw * dy
+            dvx = vxi - v[j, 0]
+            dvy = vyi - v[j, 1]
+            term = pi_ + 0.5 * gp[j]
+            vdotr = dvx * dx + dvy * dy
+            if vdotr < 0.0 and alpha > 0.0:
+                mu = hij * vdotr / (r2 + 0.01 * hij * hij)
+                term -= alpha * (ci + cw[j]) * mu / (Hi + Hj)
+            mj = M[j]
+            ax -= mj * term * gx
+            ay -= mj * term * gy
+            dh += mj * (dvx * gx + dvy * gy)
+            s2 = dvx * dvx + dvy * dvy
+            if s2 > vr:
+                vr = s2
         acc[i, 0] = ax
         acc[i, 1] = ay
         dHdt[i] = dh
