@@ -206,10 +206,13 @@ class ModelSection(_Strict):
 
 # --------------------------------------------------------------------------- [numerics]
 FIDELITY = {
-    # target particle count of the release (1D, 2D), integrator, CFL number
+    # target particle count of the release (1D, 2D), integrator, CFL number.
+    # Measured on the Ritter dam break (benchmarks/bench_fidelity.py): the spatial error
+    # dominates, RK4 costs twice Heun's evaluations for the same error, so every preset uses
+    # Heun; RK4 (the thesis's) stays available as numerics.integrator = "rk4".
     "screening": {"particles_1d": 60, "particles_2d": 800, "integrator": "heun", "cfl": 0.3},
     "standard": {"particles_1d": 200, "particles_2d": 3000, "integrator": "heun", "cfl": 0.25},
-    "high": {"particles_1d": 600, "particles_2d": 12000, "integrator": "rk4", "cfl": 0.25},
+    "high": {"particles_1d": 600, "particles_2d": 12000, "integrator": "heun", "cfl": 0.25},
 }
 
 

@@ -1,0 +1,86 @@
+"""Accuracy against cost of the fidelity presets and integrators (a benchmark, not a test).
+
+    python benchmarks/bench_fidelity.py [--out benchmarks/results/fidelity.json]
+
+Case: the Ritter dry-bed dam break (1D, h0 = 1 m, frictionless, t = 1 s). For each preset
+(screening, standard, high) and each integrator at the standard spacing, reports the L1 depth
+error against h = (2 c0 - (x - x0)/t)^2 / (9 g), the error of the depth-0.01 m front against
+its closed form x0 + (2 c0 - 3 sqrt(g 0.01)) t, the number of right-hand-side evaluations,
+particle-evaluations and wall time, as JSON with the machine and thread count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+G, H0, X0, T = 9.81, 1.0, 10.0, 1.0
+C0 = math.sqrt(G * H0)
+
+
+def ritter(fidelity: str, integrator: str | None = None) -> dict:
+    from engine.api import simulate_scenario
+    from engine.config import load_scenario
+
+    num = {"fidelity": fidelity, "stop_ke_fraction": 0.0}
+    if integrator:
+        num["integrator"] = integrator
+    scn = load_scenario({
+        "scenario": {"end_time": T, "output_interval": T / 2, "dimension": 1},
+        "terrain": {"kind": "plane", "slope_deg": 0.0, "length": 30.0, "cell": 0.01, "end_walls": True},
+        "release": {"box": {"x": [0.0, X0], "thickness": H0}, "solid_fraction": 1.0},
+        "model": {"rheology": {"law": "frictional", "mu": 1e-9}, "pore_pressure": {"model": "none"},
+                  "curvature": False},
+        "numerics": num,
+        "report": {"runout_origin": [X0, 0.0]},
+    })
+    t0 = time.perf_counter()
+    scene, rec, res, _ = simulate_scenario(scn)
+    wall = time.perf_counter() - t0
+    xs = scene.terrain.cell_centres()[0]
+    d = rec.last["depth"][0]
+    xi = (xs - X0) / T
+    he = np.where(xi <= -C0, H0, np.where(xi >= 2 * C0, 0.0, (2 * C0 - xi) ** 2 / (9 * G)))
+    w = xs >= X0 - C0 * T
+    l1 = float(np.abs(d[w] - he[w]).sum() / he[w].sum())
+    hf = 0.01
+    k = int(np.nonzero(d >= hf)[0].max())
+    xf = xs[k] + (scene.terrain.dx * (d[k] - hf) / (d[k] - d[k + 1]) if d[k] > d[k + 1] else 0.0)
+    xe = X0 + (2 * C0 - 3 * math.sqrt(G * hf)) * T
+    return {"fidelity": fidelity, "integrator": scn.numerics.resolved(1)["integrator"],
+            "cfl": scn.numerics.resolved(1)["cfl"], "n_particles": int(res.particles.n),
+            "spacing_m": scene.spacing, "l1_depth_error": l1, "front_error": abs(xf - xe) / (xe - X0),
+            "n_steps": res.n_steps, "n_rhs": res.n_rhs, "particle_evals": int(res.particles.n * res.n_rhs),
+            "wall_s": wall}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args(argv)
+    import numba
+
+    ritter("screening")  # compile
+    rows = [ritter(f) for f in ("screening", "standard", "high")]
+    rows += [ritter("standard", i) for i in ("euler", "heun", "rk4")]
+    res = {"machine": {"cpu": platform.processor() or "x86_64", "cores": os.cpu_count(),
+                       "threads": numba.get_num_threads(), "python": platform.python_version()},
+           "case": "Ritter dam break, 1D, h0 = 1 m, t = 1 s", "results": rows}
+    txt = json.dumps(res, indent=2)
+    print(txt)
+    if a.out:
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(txt)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
