@@ -35,6 +35,13 @@ def _write(path, arr, x0, ytop, cell, crs, nodata=None):
         ds.write(arr.astype(np.float32), 1)
 
 
+def _uniform_thickness(z, box, cell, volume):
+    """Normal thickness t over ``box`` such that the released volume sum(A t / cos) = volume."""
+    zy, zx = np.gradient(z, cell)
+    cos = 1.0 / np.sqrt(1.0 + zx ** 2 + zy ** 2)
+    return volume / float((cell * cell / cos[box]).sum())
+
+
 def yu_tung():
     nx, ny, cell = 325, 88, 2.0
     x0, ytop = 835000.0, 815176.0  # Hong Kong 1980 Grid, plausible coordinates
@@ -52,7 +59,7 @@ def yu_tung():
     rel = np.zeros_like(z)
     X = xs[None, :]
     box = (X > 10) & (X < 50) & (np.abs(Y) < 14)
-    rel[box] = 3000.0 / (box.sum() * cell * cell) * np.cos(np.radians(25.5))  # normal thickness
+    rel[box] = _uniform_thickness(z, box, cell, 3000.0)  # normal thickness
     _write(HERE / "yu_tung_like_release.tif", rel, x0, ytop, cell, "EPSG:2326")
     ero = np.where((np.abs(Y) < 10) & (X > 50) & (X < 500), 0.05, 0.0)
     _write(HERE / "yu_tung_like_erodible.tif", ero, x0, ytop, cell, "EPSG:2326")
@@ -112,7 +119,7 @@ def johnsons_landing():
     _write(HERE / "johnsons_landing_like_dtm.tif", z, x0, ytop, cell, "EPSG:26911")
     rel = np.zeros_like(z)
     box = (s > 20) & (s < 320) & (d < 30)
-    rel[box] = 320000.0 / (box.sum() * cell * cell) * math.cos(math.radians(32.0))
+    rel[box] = _uniform_thickness(z, box, cell, 320000.0)
     _write(HERE / "johnsons_landing_like_release.tif", rel, x0, ytop, cell, "EPSG:26911")
     zones = np.where(s < Lb, 1, np.where(s < Lc, 2, 3)).astype(np.float32)
     _write(HERE / "johnsons_landing_like_zones.tif", zones, x0, ytop, cell, "EPSG:26911")
