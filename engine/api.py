@@ -173,7 +173,8 @@ def make_entrainment(scn: Scenario, scene: Scene):
     if law.law_id == 0 or scene.erodible is None:
         return None
     p = pack_erosion(law.params.model_validate(scn.model.erosion), scn.material.rho_s, scn.material.rho_w)
-    return Entrainment(scene.terrain, scene.erodible, law.law_id, p)
+    n_bed = 1.0 - scn.release.solid_fraction
+    return Entrainment(scene.terrain, scene.erodible, law.law_id, p, bed_porosity=n_bed)
 
 
 def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) -> dict:

@@ -60,7 +60,7 @@ def _apply(dv, cell_of, demand, avail_vol, taken):
 class Entrainment:
     """Callable erosion step for ``solver.simulate`` (one-phase and two-phase solid nodes)."""
 
-    def __init__(self, terrain, erodible: np.ndarray, law_id: int, params: np.ndarray):
+    def __init__(self, terrain, erodible: np.ndarray, law_id: int, params: np.ndarray, bed_porosity: float = 0.0):
         self.ter = terrain
         self.law_id = law_id
         self.params = params
@@ -72,10 +72,12 @@ class Entrainment:
         if terrain.z.shape[0] == 1:
             self.cell_area = terrain.dx  # 1D: volume per unit width
         self.volume_eroded = 0.0
+        self.bed_porosity = bed_porosity  # two-phase: the pore water of the bed joins the fluid nodes
         self.history = []
 
     def __call__(self, P, e, dt):
         ter = self.ter
+        P._terrain = ter
         ny, nx = ter.z.shape
         area = np.where(P.H > 0, P.M / np.maximum(P.H, 1e-300), 0.0)
         solid = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
@@ -94,12 +96,66 @@ class Entrainment:
         self.eroded += dz
         ter.z = ter.z - dz
         ter.update_derivatives()
-        Mn = P.M + dv
+        dM = dv
+        if P.phase is not None and self.bed_porosity > 0:
+            dM = _split_two_phase(P, dv, cell, ny * nx, self.bed_porosity)
+        Mn = P.M + dM
         P.v = P.v * (P.M / Mn)[:, None]  # entrained material joins at rest
         P.M = Mn
-        P.H = P.H + dv / np.maximum(area, 1e-300)
+        P.H = P.H + dM / np.maximum(area, 1e-300)
         self.volume_eroded += float(dv.sum())
 
     def erosion_depth(self) -> np.ndarray:
         """Eroded bed depth normal to the (original) bed, m."""
         return self.eroded * self.cos
+
+
+def _split_two_phase(P, dv, cell, ncell, n_bed):
+    """Two phases: the solid node keeps the grains (1 - n_bed) dv; the pore water n_bed dv of
+    each DTM cell goes to the fluid nodes in that cell, in proportion to their volumes, or to
+    the nearest fluid node where the cell holds none. Returns the volume added per node."""
+    dM = np.zeros(P.n)
+    solid = P.phase == 0
+    water = np.zeros(ncell)
+    np.add.at(water, cell[solid & (cell >= 0)], n_bed * dv[solid & (cell >= 0)])
+    dM[solid] = (1.0 - n_bed) * dv[solid]
+    fluid = (P.phase == 1) & P.active
+    if fluid.any():
+        fx = P.x[fluid]
+        ter_cells = _cells_of(P, fx)
+        Mf = P.M[fluid]
+        tot = np.zeros(ncell)
+        np.add.at(tot, ter_cells, Mf)
+        share = np.where(tot[ter_cells] > 0, Mf / np.maximum(tot[ter_cells], 1e-300), 0.0)
+        dM[np.nonzero(fluid)[0]] += water[ter_cells] * share
+        left = np.where(tot > 0, 0.0, water)
+    else:
+        left = water
+    # water of cells holding no fluid node goes to the fluid node nearest to the eroding solid
+    # node (to the solid node itself, as bulk, when the run has no active fluid node at all)
+    if left.any():
+        has = solid & (cell >= 0) & (dv > 0)
+        dem = np.zeros(ncell)
+        np.add.at(dem, cell[has], dv[has])
+        idx = np.nonzero(has)[0]
+        c = cell[idx]
+        w = np.where(dem[c] > 0, left[c] * dv[idx] / np.maximum(dem[c], 1e-300), 0.0)
+        sel = w > 0
+        if fluid.any():
+            from scipy.spatial import cKDTree
+
+            fidx = np.nonzero(fluid)[0]
+            _, k = cKDTree(P.x[fidx]).query(P.x[idx[sel]])
+            np.add.at(dM, fidx[k], w[sel])
+        else:
+            dM[idx[sel]] += w[sel]
+    return dM
+
+
+def _cells_of(P, x):
+    ter = P._terrain
+    ny, nx = ter.z.shape
+    jx = np.clip(np.floor((x[:, 0] - ter.x0) / ter.dx + 0.5).astype(np.int64), 0, nx - 1)
+    jy = np.clip(np.floor((x[:, 1] - ter.y0) / ter.dy + 0.5).astype(np.int64), 0, ny - 1) if ny > 1 \
+        else np.zeros(x.shape[0], np.int64)
+    return jy * nx + jx

@@ -101,6 +101,7 @@ class Particles:
     p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
     phase: np.ndarray | None = None  # (N,) int8: 0 solid / mixture, 1 fluid (two-phase runs)
     hmix_prev: np.ndarray | None = None
+    _terrain: object = None
     por_prev: np.ndarray | None = None
     Hsum: np.ndarray | None = None  # plain-summation depth of the last accepted evaluation
     Hsum_new: np.ndarray | None = None

@@ -123,3 +123,36 @@ def test_bad_erosion_input():
     with pytest.raises(InputRasterError) as e:
         api.inspect(scn)
     assert e.value.field == "zones.erodible_depth"
+
+
+def test_two_phase_entrainment_conserves_volume():
+    """Two phases: the grains of the eroded bed join the solid nodes, its pore water the fluid
+    nodes; solid + fluid volume minus the eroded bed volume stays the released volume (1e-9).
+    The solids gain exactly (1 - n) E and the fluid n E (E the eroded bulk volume; water of a
+    cell holding no fluid node goes to the nearest fluid node), both to 1e-9."""
+    scn = load_scenario({
+        "scenario": {"end_time": 3.0, "output_interval": 0.5, "dimension": 1},
+        "terrain": {"kind": "plane", "slope_deg": 25.0, "length": 200.0, "cell": 0.5},
+        "release": {"box": {"x": [10.0, 40.0], "thickness": 1.0}, "solid_fraction": 0.6},
+        "zones": {"erodible_depth": [{"x": [0.0, 200.0], "thickness": 2.0}]},
+        "material": {"rho_s": 2650.0, "rho_w": 1000.0},
+        "model": {"phases": 2, "rheology": {"law": "voellmy", "mu": 0.2, "xi": 500.0},
+                  "fluid_rheology": {"law": "newtonian", "mu": 0.001},
+                  "interaction": {"law": "anderson_jackson", "V_T": 1e-3, "m": 1.0},
+                  "pore_pressure": {"model": "none"}, "erosion": {"law": "hungr", "E_s": 0.01}},
+        "numerics": {"spacing": 0.5, "stop_ke_fraction": 0.0},
+    })
+    scene, rec, res, _ = api.simulate_scenario(scn)
+    P = res.particles
+    ero = rec.erosion
+    assert ero.volume_eroded > 0
+    V0 = scene.M.sum()
+    assert abs(P.M.sum() - ero.volume_eroded - V0) <= 1e-9 * V0
+    Vs0 = 0.6 * V0
+    Vw0 = 0.4 * V0
+    Vs = P.M[P.phase == 0].sum()
+    Vw = P.M[P.phase == 1].sum()
+    E = ero.volume_eroded
+    tol = 1e-9 * V0
+    assert abs(Vs - Vs0 - 0.6 * E) <= tol
+    assert abs(Vw - Vw0 - 0.4 * E) <= tol
