@@ -41,8 +41,11 @@ from engine.kernels import W, dWdr, support
 @njit(parallel=True, fastmath=True, cache=True)
 def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard, scale,
            start, index, xmin, ymin, size, ncx, ncy, reach,
-           H_own, Hsum_own, H_oth, v_oth, pb_oth):
+           H_own, Hsum_own, H_oth, v_oth, pb_oth, nbr, nnb):
+    """Own-phase (Shepard) depth, the other phase's depth, velocity and basal excess pore
+    pressure at every node; the own-phase neighbours j != i go to nbr[i, :nnb[i]]."""
     sup = support(kernel_id)
+    cap = nbr.shape[1]
     for i in prange(nreal):
         H_own[i] = 0.0
         Hsum_own[i] = 0.0
@@ -50,12 +53,14 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
         v_oth[i, 0] = 0.0
         v_oth[i, 1] = 0.0
         pb_oth[i] = 0.0
+        nnb[i] = 0
         if not active[i]:
             continue
         xi = x[i, 0]
         yi = x[i, 1]
         hi = hsm[i]
         ph = phase[i]
+        cnt = 0
         ix = int(math.floor((xi - xmin) / size))
         iy = int(math.floor((yi - ymin) / size))
         num = 0.0
@@ -81,11 +86,16 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
                     if phase[j] == ph:
                         num += mw
                         den += inv_prev[j] * w
+                        if j != i:
+                            if cnt < cap:
+                                nbr[i, cnt] = j
+                            cnt += 1
                     else:
                         on += mw
                         ovx += mw * v[j, 0]
                         ovy += mw * v[j, 1]
                         opb += mw * pb[j]
+        nnb[i] = cnt
         Hsum_own[i] = num * scale
         H_own[i] = num / den if (shepard and den > 0.0) else num * scale
         H_oth[i] = on * scale
@@ -97,9 +107,9 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
 
 @njit(parallel=True, fastmath=True, cache=True)
 def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha, cwave,
-            start, index, xmin, ymin, size, ncx, ncy, reach, acc, dHdt, vrel, gradn):
-    """Own-phase symmetric pressure force with P/H^2 = Pd, viscosity, continuity, grad(n_a)."""
-    sup = support(kernel_id)
+            nbr, nnb, acc, dHdt, vrel, gradn):
+    """Own-phase symmetric pressure force with P/H^2 = Pd, viscosity, continuity, grad(n_a),
+    over the own-phase neighbour list of depth2."""
     for i in prange(nreal):
         acc[i, 0] = 0.0
         acc[i, 1] = 0.0
@@ -111,48 +121,42 @@ def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha
             continue
         xi = x[i, 0]
         yi = x[i, 1]
-        ph = phase[i]
-        ix = int(math.floor((xi - xmin) / size))
-        iy = int(math.floor((yi - ymin) / size))
         ax = 0.0
         ay = 0.0
         dh = 0.0
         vr = 0.0
         gnx = 0.0
         gny = 0.0
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j == i or phase[j] != ph or H[j] <= 0.0:
-                        continue
-                    dx = xi - x[j, 0]
-                    dy = yi - x[j, 1]
-                    r2 = dx * dx + dy * dy
-                    hij = 0.5 * (hsm[i] + hsm[j])
-                    if r2 >= (sup * hij) ** 2 or r2 == 0.0:
-                        continue
-                    r = math.sqrt(r2)
-                    dw = dWdr(kernel_id, r, hij, dim) / r
-                    gx = dw * dx
-                    gy = dw * dy
-                    dvx = v[i, 0] - v[j, 0]
-                    dvy = v[i, 1] - v[j, 1]
-                    term = Pd[i] + Pd[j]
-                    vdotr = dvx * dx + dvy * dy
-                    if vdotr < 0.0 and alpha > 0.0:
-                        mu = hij * vdotr / (r2 + 0.01 * hij * hij)
-                        term += -alpha * 0.5 * (cwave[i] + cwave[j]) * mu / (0.5 * (H[i] + H[j]))
-                    ax -= M[j] * term * gx
-                    ay -= M[j] * term * gy
-                    dh += M[j] * (dvx * gx + dvy * gy)
-                    aj = M[j] / H[j]
-                    gnx += aj * (na[j] - na[i]) * gx
-                    gny += aj * (na[j] - na[i]) * gy
-                    s2 = dvx * dvx + dvy * dvy
-                    if s2 > vr:
-                        vr = s2
+        for k in range(nnb[i]):
+            j = nbr[i, k]
+            if H[j] <= 0.0:
+                continue
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            r2 = dx * dx + dy * dy
+            if r2 == 0.0:
+                continue
+            hij = 0.5 * (hsm[i] + hsm[j])
+            r = math.sqrt(r2)
+            dw = dWdr(kernel_id, r, hij, dim) / r
+            gx = dw * dx
+            gy = dw * dy
+            dvx = v[i, 0] - v[j, 0]
+            dvy = v[i, 1] - v[j, 1]
+            term = Pd[i] + Pd[j]
+            vdotr = dvx * dx + dvy * dy
+            if vdotr < 0.0 and alpha > 0.0:
+                mu = hij * vdotr / (r2 + 0.01 * hij * hij)
+                term += -alpha * 0.5 * (cwave[i] + cwave[j]) * mu / (0.5 * (H[i] + H[j]))
+            ax -= M[j] * term * gx
+            ay -= M[j] * term * gy
+            dh += M[j] * (dvx * gx + dvy * gy)
+            aj = M[j] / H[j]
+            gnx += aj * (na[j] - na[i]) * gx
+            gny += aj * (na[j] - na[i]) * gy
+            s2 = dvx * dvx + dvy * dvy
+            if s2 > vr:
+                vr = s2
         acc[i, 0] = ax
         acc[i, 1] = ay
         dHdt[i] = dh
@@ -180,15 +184,21 @@ def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale):
 
 @njit(parallel=True, fastmath=False, cache=True)
 def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
-                start, index, xmin, ymin, size, ncx, ncy, reach, Ktot):
+                start, index, xmin, ymin, size, ncx, ncy, reach, Ktot, nbr, kv, cnt):
+    """K_i = sum_j K_ij over the other phase's nodes j; the partners and their K_ij are kept in
+    nbr[i, :cnt[i]], kv[i, :cnt[i]] for the passes below (cnt may exceed the capacity: the
+    caller then enlarges the lists and calls again)."""
     sup = support(kernel_id)
+    cap = nbr.shape[1]
     for i in prange(nreal):
         Ktot[i] = 0.0
+        cnt[i] = 0
         if not active[i]:
             continue
         ix = int(math.floor((x[i, 0] - xmin) / size))
         iy = int(math.floor((x[i, 1] - ymin) / size))
         s = 0.0
+        c = 0
         for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
             for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
                 cc = cy * ncx + cx
@@ -196,74 +206,59 @@ def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id
                     j = index[k]
                     if j >= nreal or phase[j] == phase[i] or not active[j]:
                         continue
-                    s += _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
+                    K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
+                    if K <= 0.0:
+                        continue
+                    s += K
+                    if c < cap:
+                        nbr[i, c] = j
+                        kv[i, c] = K
+                    c += 1
         Ktot[i] = s
+        cnt[i] = c
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_fractions(x, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
-                   Ktot, dt, start, index, xmin, ymin, size, ncx, ncy, reach, Ftot):
+def drag_fractions(mass, active, nreal, Ktot, dt, nbr, kv, cnt, Ftot):
     """F_i = sum_j K_ij phi_ij / m_i: the fraction of the way node i moves toward its partners."""
-    sup = support(kernel_id)
     for i in prange(nreal):
         Ftot[i] = 0.0
         if not active[i] or Ktot[i] <= 0.0:
             continue
-        ix = int(math.floor((x[i, 0] - xmin) / size))
-        iy = int(math.floor((x[i, 1] - ymin) / size))
         li = Ktot[i] / mass[i]
         s = 0.0
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j >= nreal or phase[j] == phase[i] or not active[j] or Ktot[j] <= 0.0:
-                        continue
-                    K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
-                    if K <= 0.0:
-                        continue
-                    lam = li + Ktot[j] / mass[j]
-                    z = lam * dt
-                    phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
-                    s += K * phi
+        for k in range(cnt[i]):
+            j = nbr[i, k]
+            if Ktot[j] <= 0.0:
+                continue
+            lam = li + Ktot[j] / mass[j]
+            z = lam * dt
+            phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
+            s += kv[i, k] * phi
         Ftot[i] = s / mass[i]
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_fmax(x, hsm, phase, active, nreal, kernel_id, Ktot, Ftot, start, index, xmin, ymin, size, ncx, ncy, reach, Fmax):
+def drag_fmax(active, nreal, Ktot, Ftot, nbr, cnt, Fmax):
     """Fmax_i = max over partners j of F_i + F_j (the pair limiter of drag_exchange)."""
-    sup = support(kernel_id)
     for i in prange(nreal):
         Fmax[i] = 0.0
         if not active[i] or Ktot[i] <= 0.0:
             continue
-        ix = int(math.floor((x[i, 0] - xmin) / size))
-        iy = int(math.floor((x[i, 1] - ymin) / size))
         m = 0.0
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j >= nreal or phase[j] == phase[i] or not active[j] or Ktot[j] <= 0.0:
-                        continue
-                    dx = x[i, 0] - x[j, 0]
-                    dy = x[i, 1] - x[j, 1]
-                    hij = 0.5 * (hsm[i] + hsm[j])
-                    if dx * dx + dy * dy >= (sup * hij) ** 2:
-                        continue
-                    f = Ftot[i] + Ftot[j]
-                    if f > m:
-                        m = f
+        for k in range(cnt[i]):
+            j = nbr[i, k]
+            if Ktot[j] <= 0.0:
+                continue
+            f = Ftot[i] + Ftot[j]
+            if f > m:
+                m = f
         Fmax[i] = m
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_exchange(x, v, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id,
-                  dparams, scale, Ktot, Ftot, Fmax, dt, start, index, xmin, ymin, size, ncx, ncy, reach, dv, impulse):
+def drag_exchange(v, mass, active, nreal, Ktot, Ftot, Fmax, dt, nbr, kv, cnt, dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check)."""
-    sup = support(kernel_id)
     for i in prange(nreal):
         dv[i, 0] = 0.0
         dv[i, 1] = 0.0
@@ -271,31 +266,24 @@ def drag_exchange(x, v, mass, A, hmix, n, hsm, phase, active, nreal, kernel_id, 
         impulse[i, 1] = 0.0
         if not active[i] or Ktot[i] <= 0.0:
             continue
-        ix = int(math.floor((x[i, 0] - xmin) / size))
-        iy = int(math.floor((x[i, 1] - ymin) / size))
         jx = 0.0
         jy = 0.0
         li = Ktot[i] / mass[i]
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j >= nreal or phase[j] == phase[i] or not active[j] or Ktot[j] <= 0.0:
-                        continue
-                    K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
-                    if K <= 0.0:
-                        continue
-                    lam = li + Ktot[j] / mass[j]
-                    z = lam * dt
-                    phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
-                    # symmetric limiter: no pair moves its nodes past each other (the pair's
-                    # impulse is scaled by 1 / max(1, Fmax_i, Fmax_j); 1 in uniform interiors)
-                    ff = max(Fmax[i], Fmax[j])
-                    if ff > 1.0:
-                        phi /= ff
-                    jx += K * (v[j, 0] - v[i, 0]) * phi
-                    jy += K * (v[j, 1] - v[i, 1]) * phi
+        for k in range(cnt[i]):
+            j = nbr[i, k]
+            if Ktot[j] <= 0.0:
+                continue
+            K = kv[i, k]
+            lam = li + Ktot[j] / mass[j]
+            z = lam * dt
+            phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
+            # symmetric limiter: no pair moves its nodes past each other (the pair's
+            # impulse is scaled by 1 / max(1, Fmax_i, Fmax_j); 1 in uniform interiors)
+            ff = max(Fmax[i], Fmax[j])
+            if ff > 1.0:
+                phi /= ff
+            jx += K * (v[j, 0] - v[i, 0]) * phi
+            jy += K * (v[j, 1] - v[i, 1]) * phi
         impulse[i, 0] = jx
         impulse[i, 1] = jy
         dv[i, 0] = jx / mass[i]

@@ -44,8 +44,14 @@ def evaluate2(P, x, v, H_prev, terrain, walls, phys, num, pb):
     H_oth = np.empty(n)
     v_oth = np.empty((n, 2))
     pb_oth = np.empty(n)
-    twophase.depth2(X, V, M, INV, HS, PH, PB, act, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale, *cells,
-                    H_own, Hsum, H_oth, v_oth, pb_oth)
+    nnb = np.empty(n, np.int32)
+    while True:
+        nbr = np.empty((n, P.nbr_cap), np.int32)
+        twophase.depth2(X, V, M, INV, HS, PH, PB, act, n, num.kernel_id, num.dim, num.shepard,
+                        num.kernel_scale, *cells, H_own, Hsum, H_oth, v_oth, pb_oth, nbr, nnb)
+        if (int(nnb.max()) if n else 0) <= P.nbr_cap:
+            break
+        P.nbr_cap = int(nnb.max()) + 8
     P.Hsum_new = Hsum
     solid = P.phase == 0
     hmix = H_own + H_oth
@@ -74,7 +80,7 @@ def evaluate2(P, x, v, H_prev, terrain, walls, phys, num, pb):
     accp = np.empty((n, 2))
     gradn = np.empty((n, 2))
     twophase.forces2(X, V, M, Hall, HS, cat(Pd, Pd[src]), cat(na, na[src]), PH, act, n, num.kernel_id,
-                     num.dim, num.alpha, cat(cw, cw[src]), *cells, accp, e.dHdt, e.vrel, gradn)
+                     num.dim, num.alpha, cat(cw, cw[src]), nbr, nnb, accp, e.dHdt, e.vrel, gradn)
     coef = (0.5 * phys.rho_w * e.gp * hmix ** 2 + dp * hmix) / (rho_a * Hsafe)
     coef = np.where(H_own > 0, coef, 0.0)
     accp += coef[:, None] * gradn
@@ -105,17 +111,23 @@ def drag_step(P, e, phys, num, dt):
     cl = neighbours.build(P.x, sup * amax, P.active)
     Kt = np.empty(n)
     sc = num.kernel_scale
-    twophase.drag_totals(P.x, A, e.hmix, e.por, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim,
-                         phys.drag_law, phys.drag_params, sc, *cl.unpack(), Kt)
+    cnt = np.empty(n, np.int32)
+    while True:
+        nbr = np.empty((n, P.nbr_cap), np.int32)
+        kv = np.empty((n, P.nbr_cap))
+        twophase.drag_totals(P.x, A, e.hmix, e.por, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim,
+                             phys.drag_law, phys.drag_params, sc, *cl.unpack(), Kt, nbr, kv, cnt)
+        mx = int(cnt.max()) if n else 0
+        if mx <= P.nbr_cap:
+            break
+        P.nbr_cap = mx + 8
     Ft = np.empty(n)
-    twophase.drag_fractions(P.x, mass, A, e.hmix, e.por, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim,
-                            phys.drag_law, phys.drag_params, sc, Kt, dt, *cl.unpack(), Ft)
+    twophase.drag_fractions(mass, P.active, n, Kt, dt, nbr, kv, cnt, Ft)
     Fm = np.empty(n)
-    twophase.drag_fmax(P.x, P.hsm, P.phase, P.active, n, num.kernel_id, Kt, Ft, *cl.unpack(), Fm)
+    twophase.drag_fmax(P.active, n, Kt, Ft, nbr, cnt, Fm)
     dv = np.empty((n, 2))
     imp = np.empty((n, 2))
-    twophase.drag_exchange(P.x, P.v, mass, A, e.hmix, e.por, P.hsm, P.phase, P.active, n, num.kernel_id,
-                           num.dim, phys.drag_law, phys.drag_params, sc, Kt, Ft, Fm, dt, *cl.unpack(), dv, imp)
+    twophase.drag_exchange(P.v, mass, P.active, n, Kt, Ft, Fm, dt, nbr, kv, cnt, dv, imp)
     P.v = P.v + dv
     if num.dim == 1:
         P.v[:, 1] = 0.0
