@@ -14,8 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -71,8 +69,10 @@ def main(argv=None) -> int:
     ritter("screening")  # compile
     rows = [ritter(f) for f in ("screening", "standard", "high")]
     rows += [ritter("standard", i) for i in ("euler", "heun", "rk4")]
-    res = {"machine": {"cpu": platform.processor() or "x86_64", "cores": os.cpu_count(),
-                       "threads": numba.get_num_threads(), "python": platform.python_version()},
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from benchmarks.bench_rhs import machine
+
+    res = {"machine": {**machine(), "threads": numba.get_num_threads()},
            "case": "Ritter dam break, 1D, h0 = 1 m, t = 1 s", "results": rows}
     txt = json.dumps(res, indent=2)
     print(txt)

@@ -37,6 +37,14 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def machine() -> dict:
+    """The machine a benchmark ran on (CPU model, cores, Python, Numba and its thread cap)."""
+    import numba
+
+    return {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
+            "numba": numba.__version__, "numba_max_threads": numba.config.NUMBA_NUM_THREADS}
+
+
 def setup(n: int):
     from engine import api
     from engine.config import load_scenario
@@ -112,9 +120,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import numba
 
-    res = {"machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
-                       "numba": numba.__version__, "numba_max_threads": numba.config.NUMBA_NUM_THREADS},
-           "results": []}
+    res = {"machine": machine(), "results": []}
     for n in a.sizes:
         for th in a.threads:
             if th > numba.config.NUMBA_NUM_THREADS:

@@ -116,7 +116,6 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
     phys.rho_f = np.array([mat.rho_s, mat.rho_w])
     phys.rho_s = mat.rho_s
     phys.n0 = n
-    phys.two_phase = True
     dl = DRAG_LAWS[scn.model.interaction["law"]]
     phys.drag_law = dl.law_id
     phys.drag_params = pack_drag(dl.params.model_validate(scn.model.interaction), mat.rho_s, mat.rho_w, mat.g)
@@ -131,11 +130,9 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
     pb = np.zeros(2 * Ns)
     if choice["pore_pressure"] != "none":
         pb[:Ns] = r.p_rel * phys.rho_b * mat.g * cos * scene.h0
-    k_s = scn.numerics.smoothing_factor
     hsm = np.full(2 * Ns, hsm0)
     P = Particles(x=x, v=np.zeros((2 * Ns, 2)), M=M, H=H, hsm=hsm, pb=pb,
                   active=np.ones(2 * Ns, np.bool_), phase=phase)
-    _ = k_s
     return phys, num, P, choice
 
 

@@ -9,7 +9,6 @@ Units are SI, angles in degrees. Every field documents symbol, units, default, r
 from __future__ import annotations
 
 import json
-import math
 import re
 import tomllib
 from pathlib import Path
@@ -140,6 +139,17 @@ class PorePressureSection(_Strict):
     theta: float = Field(0.5, ge=0.5, le=1.0, description="theta of the theta scheme (0.5 = Crank-Nicolson).")
 
 
+def _check_entry(registry: dict, v: dict, kind: str) -> dict:
+    """Validate a ``{law = name, params...}`` table against a law registry; a bad parameter
+    raises the Params model's own error, so the message names the nested key."""
+    if "law" not in v:
+        raise ValueError("missing key 'law'")
+    if v["law"] not in registry:
+        raise ValueError(f"unknown {kind} '{v['law']}'; known: {', '.join(sorted(registry))}")
+    registry[v["law"]].params.model_validate(v)
+    return v
+
+
 class ModelSection(_Strict):
     phases: Literal[1, 2, "auto"] = Field("auto", description="1 (mixture), 2 (solid + fluid node sets) or auto.")
     rheology: dict[str, Any] = Field(default_factory=lambda: {"law": "voellmy", "phi_deg": 30.0, "xi": 1000.0},
@@ -157,13 +167,8 @@ class ModelSection(_Strict):
             return v
         from engine.rheology import LAWS
 
-        if "law" not in v:
-            raise ValueError("missing key 'law'")
-        if v["law"] not in LAWS:
-            raise ValueError(f"unknown law '{v['law']}'; known: {', '.join(sorted(LAWS))}")
-        LAWS[v["law"]].params.model_validate(v)
-        use = "solid" if info.field_name == "rheology" else "fluid"
-        if use == "fluid" and "fluid" not in LAWS[v["law"]].phases and "mixture" not in LAWS[v["law"]].phases:
+        _check_entry(LAWS, v, "law")
+        if info.field_name == "fluid_rheology" and not {"fluid", "mixture"} & set(LAWS[v["law"]].phases):
             raise ValueError(f"law '{v['law']}' is not valid for the fluid phase")
         return v
 
@@ -174,24 +179,14 @@ class ModelSection(_Strict):
             return v
         from engine.interaction import DRAG_LAWS
 
-        if "law" not in v:
-            raise ValueError("missing key 'law'")
-        if v["law"] not in DRAG_LAWS:
-            raise ValueError(f"unknown drag law '{v['law']}'; known: {', '.join(sorted(DRAG_LAWS))}")
-        DRAG_LAWS[v["law"]].params.model_validate(v)
-        return v
+        return _check_entry(DRAG_LAWS, v, "drag law")
 
     @field_validator("erosion")
     @classmethod
     def _erosion(cls, v):
         from engine.erosion_laws import EROSION_LAWS
 
-        if "law" not in v:
-            raise ValueError("missing key 'law'")
-        if v["law"] not in EROSION_LAWS:
-            raise ValueError(f"unknown erosion law '{v['law']}'; known: {', '.join(sorted(EROSION_LAWS))}")
-        EROSION_LAWS[v["law"]].params.model_validate(v)
-        return v
+        return _check_entry(EROSION_LAWS, v, "erosion law")
 
     @model_validator(mode="after")
     def _phases(self):
@@ -316,5 +311,3 @@ def c_v_of(scn: Scenario, K_default: float | None) -> float:
     rho_w = scn.material.rho_w if scn.material.rho_w > 0 else 1000.0
     return K * E_m / (rho_w * scn.material.g)
 
-
-_ = math  # keep import for doc tools

@@ -73,7 +73,6 @@ class Entrainment:
             self.cell_area = terrain.dx  # 1D: volume per unit width
         self.volume_eroded = 0.0
         self.bed_porosity = bed_porosity  # two-phase: the pore water of the bed joins the fluid nodes
-        self.history = []
 
     def __call__(self, P, e, dt):
         ter = self.ter

@@ -153,7 +153,6 @@ def read_polygons_to_grid(path: Path, ter: Terrain, thickness: float | None, fie
 def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NODATA,
                   description: str = "") -> None:
     """A COG of ``grid`` (south-up, NaN = nodata) on the terrain's CRS and grid."""
-    import rasterio
     from rasterio.io import MemoryFile
     from rasterio.shutil import copy as rio_copy
 
@@ -169,11 +168,6 @@ def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NO
         with mem.open() as src:
             rio_copy(src, str(path), driver="COG", compress="DEFLATE", blocksize=256,
                      overview_resampling="average")
-    _ = rasterio
-
-
-def write_terrain_tif(path: Path, z: np.ndarray, ter: Terrain) -> None:
-    write_geotiff(path, z, ter, description="elevation (m)")
 
 
 def write_netcdf(path: Path, ter: Terrain, frames: list[dict], dim: int, profiles: dict | None = None) -> None:

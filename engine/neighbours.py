@@ -86,54 +86,41 @@ def cell_of(px, py, xmin, ymin, size, ncx, ncy):
     return ix, iy
 
 
+@njit(cache=True, inline="always")
+def _count_one(i, x, radius, start, index, xmin, ymin, size, ncx, ncy, reach):
+    """Neighbours j != i of particle i within radius[i]."""
+    ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
+    c = 0
+    r2 = radius[i] * radius[i]
+    for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
+        for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
+            cc = cy * ncx + cx
+            for k in range(start[cc], start[cc + 1]):
+                j = index[k]
+                if j == i:
+                    continue
+                dx = x[i, 0] - x[j, 0]
+                dy = x[i, 1] - x[j, 1]
+                if dx * dx + dy * dy < r2:
+                    c += 1
+    return c
+
+
 @njit(parallel=True, cache=True)
 def count_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach, out):
     """Number of neighbours j != i within ``radius[i]`` of each query particle i < nq."""
     for i in prange(nq):
-        ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
-        c = 0
-        r2 = radius[i] * radius[i]
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j == i:
-                        continue
-                    dx = x[i, 0] - x[j, 0]
-                    dy = x[i, 1] - x[j, 1]
-                    if dx * dx + dy * dy < r2:
-                        c += 1
-        out[i] = c
-
-
-@njit(cache=True)
-def _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach, out):
-    # serial twin of count_pairs: a cached serial function calling a cached parallel one
-    # can crash numba 0.68 when the caches were written by different processes
-    for i in range(nq):
-        ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
-        c = 0
-        r2 = radius[i] * radius[i]
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j == i:
-                        continue
-                    dx = x[i, 0] - x[j, 0]
-                    dy = x[i, 1] - x[j, 1]
-                    if dx * dx + dy * dy < r2:
-                        c += 1
-        out[i] = c
+        out[i] = _count_one(i, x, radius, start, index, xmin, ymin, size, ncx, ncy, reach)
 
 
 @njit(cache=True)
 def list_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach):
     """All (i, j), i < nq, j != i, |x_i - x_j| < radius[i], as an (M, 2) array."""
+    # counted serially here: a cached serial function calling the cached parallel count_pairs
+    # can crash numba 0.68 when the caches were written by different processes
     counts = np.zeros(nq, np.int64)
-    _count_serial(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach, counts)
+    for i in range(nq):
+        counts[i] = _count_one(i, x, radius, start, index, xmin, ymin, size, ncx, ncy, reach)
     out = np.empty((counts.sum(), 2), np.int64)
     p = 0
     for i in range(nq):

@@ -124,7 +124,6 @@ class Recorder:
         self.last_snap = snap
         if self.keep_frames:
             self.frames.append({"t": snap["t"], **{k: v.astype(np.float32) for k, v in g.items()}})
-        self.phase = phase
         fx, fd = self.reach(g["depth"])
         t = snap["t"]
         extra = {}
@@ -134,7 +133,6 @@ class Recorder:
                 extra[f"{name}_front_x"] = pfx
                 extra[f"{name}_front_distance"] = pfd
                 extra[f"{name}_volume_m3"] = float(snap["M"][act & m].sum())
-            self.last_phase = {"solid": g["solid_depth"], "fluid": g["fluid_depth"], "porosity": g["porosity"]}
         if self.rows and math.isfinite(fd) and math.isfinite(self.rows[-1]["front_distance"]) \
                 and t > self.rows[-1]["t"]:
             fs = (fd - self.rows[-1]["front_distance"]) / (t - self.rows[-1]["t"])

@@ -10,7 +10,7 @@ Release thickness is given normal to the bed; the nodes carry the vertical depth
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +34,6 @@ class Scene:
     erodible: np.ndarray | None  # (ny, nx) erodible depth (m)
     origin: tuple[float, float]
     release_grid: np.ndarray  # (ny, nx) release thickness on the grid (normal, m)
-    notes: list = field(default_factory=list)
 
     @property
     def n(self):

@@ -56,7 +56,6 @@ class Physics:
     fd_theta: float = 0.5
     drained: np.ndarray | None = None  # permeable-zone raster (ny, nx) of 0/1 on the terrain grid
     # two-phase (phase 0 = solid, 1 = fluid); for one phase only row 0 is used
-    two_phase: bool = False
     law_ids: np.ndarray | None = None  # (2,) basal law id per phase
     params2: np.ndarray | None = None  # (2, K) basal law params per phase
     rho_f: np.ndarray | None = None  # (2,) density dividing the friction force, per phase
@@ -106,10 +105,32 @@ class Particles:
     Hsum: np.ndarray | None = None  # plain-summation depth of the last accepted evaluation
     Hsum_new: np.ndarray | None = None
     nbr_cap: int = 48  # capacity of the per-node neighbour list (grows when needed)
+    _phase0: np.ndarray | None = None
+    _zeros: np.ndarray | None = None
+    _nbr: np.ndarray | None = None
 
     @property
     def n(self):
         return self.x.shape[0]
+
+    def phase_or_zeros(self) -> np.ndarray:
+        """The phase of every node (all 0, the mixture, in one-phase runs)."""
+        if self.phase is not None:
+            return self.phase
+        if self._phase0 is None or self._phase0.shape[0] != self.n:
+            self._phase0 = np.zeros(self.n, np.int8)
+        return self._phase0
+
+    def zeros(self) -> np.ndarray:
+        if self._zeros is None or self._zeros.shape[0] != self.n:
+            self._zeros = np.zeros(self.n)
+        return self._zeros
+
+    def neighbour_buffer(self) -> np.ndarray:
+        """The (N, nbr_cap) neighbour-list buffer, reused between evaluations."""
+        if self._nbr is None or self._nbr.shape != (self.n, self.nbr_cap):
+            self._nbr = np.empty((self.n, self.nbr_cap), np.int32)
+        return self._nbr
 
 
 @dataclass
@@ -258,23 +279,8 @@ class _Eval:
         self.accp = np.empty((n, 2))
         self.dHdt = np.empty(n)
         self.vrel = np.empty(n)
-
-
-_Z: dict = {}
-
-
-def _zeros(n):
-    a = _Z.get(("f", n))
-    if a is None:
-        a = _Z[("f", n)] = np.zeros(n)
-    return a
-
-
-def _zeros_i8(n):
-    a = _Z.get(("i", n))
-    if a is None:
-        a = _Z[("i", n)] = np.zeros(n, np.int8)
-    return a
+        self.hmix = None  # two-phase only: mixture depth, porosity (evaluate2)
+        self.por = None
 
 
 def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Numerics, pb):
@@ -311,7 +317,7 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
     Hsum = np.empty(n)
     nnb = np.empty(n, np.int32)
     while True:
-        nbr = np.empty((n, P.nbr_cap), np.int32)
+        nbr = P.neighbour_buffer()
         sph.depth(X, M, inv_all, HS, act, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
                   *cells, Hall[:n], Hsum, nbr, nnb)
         mx = int(nnb.max()) if n else 0
@@ -327,7 +333,7 @@ def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Num
     drained_grid = phys.drained if phys.drained is not None else np.zeros((1, 1), np.int8)
     law_ids, params2, rho_f = phys.laws()
     terrain_friction(d, terrain.x0, terrain.y0, terrain.dx, terrain.dy, x, v, H, pb, active,
-                     phys.g, phys.curvature, law_ids, params2, rho_f, _zeros_i8(n), _zeros(n),
+                     phys.g, phys.curvature, law_ids, params2, rho_f, P.phase_or_zeros(), P.zeros(),
                      phys.rho_w, drained_grid,
                      e.gp, e.fg, e.f, e.hn, e.cos, e.speed, e.grad, e.gn, e.drained)
     gp_all = np.concatenate((e.gp, e.gp[src])) if src.shape[0] else e.gp
@@ -346,7 +352,7 @@ def time_step(P: Particles, e: _Eval, a, num: Numerics) -> float:
     if not act.any():
         return math.inf
     hsm = P.hsm[act]
-    Hw = e.hmix if getattr(e, "hmix", None) is not None else P.H  # wave speed of the mixture depth
+    Hw = e.hmix if e.hmix is not None else P.H  # wave speed of the mixture depth
     c = np.sqrt(np.maximum(e.gp[act], 0.0) * np.maximum(Hw[act], 0.0))
     s = e.speed[act]
     dt1 = np.min(hsm / (s + c + 1e-12))

@@ -126,7 +126,6 @@ def _profile_incline_to_flat(xs, slope_deg, length, radius):
     s = math.tan(th)
     z = np.empty_like(xs)
     # Arc tangent to both lines: plan half-extent of the arc around x = length.
-    a = radius * math.sin(th)  # plan extent of the arc, ending on the flat
     xa, xb = length - radius * math.tan(th / 2) * math.cos(th), length + radius * math.tan(th / 2)
     if radius <= 0:
         xa = xb = length
@@ -139,7 +138,6 @@ def _profile_incline_to_flat(xs, slope_deg, length, radius):
             # circle centre at (xb, R) above the flat, tangent at xb
             dxc = x - xb
             z[k] = radius - math.sqrt(max(radius * radius - dxc * dxc, 0.0))
-    _ = a
     return z
 
 

@@ -46,7 +46,7 @@ def evaluate2(P, x, v, H_prev, terrain, walls, phys, num, pb):
     pb_oth = np.empty(n)
     nnb = np.empty(n, np.int32)
     while True:
-        nbr = np.empty((n, P.nbr_cap), np.int32)
+        nbr = P.neighbour_buffer()
         twophase.depth2(X, V, M, INV, HS, PH, PB, act, n, num.kernel_id, num.dim, num.shepard,
                         num.kernel_scale, *cells, H_own, Hsum, H_oth, v_oth, pb_oth, nbr, nnb)
         if (int(nnb.max()) if n else 0) <= P.nbr_cap:
@@ -113,8 +113,8 @@ def drag_step(P, e, phys, num, dt):
     sc = num.kernel_scale
     cnt = np.empty(n, np.int32)
     while True:
-        nbr = np.empty((n, P.nbr_cap), np.int32)
-        kv = np.empty((n, P.nbr_cap))
+        nbr = P.neighbour_buffer()  # free between evaluations: reused for the drag partners
+        kv = np.empty(nbr.shape)
         twophase.drag_totals(P.x, A, e.hmix, e.por, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim,
                              phys.drag_law, phys.drag_params, sc, *cl.unpack(), Kt, nbr, kv, cnt)
         mx = int(cnt.max()) if n else 0

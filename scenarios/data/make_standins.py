@@ -103,8 +103,6 @@ def johnsons_landing():
     s[m], d[m] = L1 + R * turn + t2[m], d2[m]
     Lb = L1 + R * turn  # start of the mid channel
     Lc = Lb + L2  # start of the bench
-    slope = np.where(s < Lb, math.tan(math.radians(32.0)), np.where(s < Lc, math.tan(math.radians(20.0)),
-                                                                     math.tan(math.radians(4.0))))
     ss = np.linspace(0, s.max() + 10, 4000)
     sl = np.where(ss < Lb, math.tan(math.radians(32.0)), np.where(ss < Lc, math.tan(math.radians(20.0)),
                                                                    math.tan(math.radians(4.0))))
@@ -115,7 +113,6 @@ def johnsons_landing():
     cut = depth * np.clip(1.0 - d / half, 0.0, None)
     walls = 0.35 * np.clip(d - half, 0.0, None)  # valley sides rise beyond the channel
     z = zprof + walls - cut + 100.0
-    _ = slope
     _write(HERE / "johnsons_landing_like_dtm.tif", z, x0, ytop, cell, "EPSG:26911")
     rel = np.zeros_like(z)
     box = (s > 20) & (s < 320) & (d < 30)
