@@ -2,11 +2,14 @@
 
     python benchmarks/bench_rhs.py [--out benchmarks/results/rhs.json] [--sizes 10000 100000]
 
-For each particle count (2D, a jittered lattice on a 30 deg plane, one output of
-``engine.solver.evaluate`` = one full right-hand side: wall ghosts, cell list, two-pass
+For each particle count (2D, a jittered lattice on a 30 deg plane; one evaluation of the
+model of ``engine/rhs.py`` = one full right-hand side: neighbour-list check, wall ghosts,
 Shepard depth, terrain + friction, pressure forces) and thread count, reports
-  * rhs_particle_evals_per_s = N * evaluations / s (warm: compiled and cached),
-  * neighbour_pairs_per_s    = pairs visited by ``neighbours.count_pairs`` / s,
+  * rhs_particle_evals_per_s = N * evaluations / s with the Verlet list kept (warm),
+  * rhs_particle_evals_per_s_rebuilding = the same with the list rebuilt every evaluation,
+  * heun_step_particle_evals_per_s = a Heun step (one rebuild for its two evaluations),
+  * neighbour_list_build_s   = one rebuild of the Verlet list (cell list + count + fill),
+  * peak_rss_mb              = peak resident memory of the process so far,
   * cold_first_call_s        = first evaluation in a fresh process with an empty Numba
                                cache (compilation included), measured in a subprocess,
 and prints JSON with the machine (CPU model, cores) and the thread count.
@@ -18,6 +21,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -67,34 +71,51 @@ def setup(n: int):
     return scene, phys, num, P
 
 
+def _model(scene, phys, num, P):
+    from engine.rhs import model_for
+
+    m = model_for(P, scene.terrain, scene.walls, phys, num)
+    m.prepare(P, 2)
+    return m
+
+
 def measure(n: int, threads: int, reps: int) -> dict:
     import numba
-
-    from engine import neighbours
-    from engine.kernels import SUPPORT
-    from engine.solver import evaluate
 
     numba.set_num_threads(threads)
     scene, phys, num, P = setup(n)
     t0 = time.perf_counter()
-    evaluate(P, P.x, P.v, P.H, scene.terrain, scene.walls, phys, num, P.pb)
+    m = _model(scene, phys, num, P)
+    out = m.stages[0]
+    m.evaluate(P, P.x, P.v, out)
     first = time.perf_counter() - t0
+    # kept list: the evaluations of a Runge-Kutta step between rebuilds
     t0 = time.perf_counter()
     for _ in range(reps):
-        evaluate(P, P.x, P.v, P.H, scene.terrain, scene.walls, phys, num, P.pb)
+        m.evaluate(P, P.x, P.v, out)
     dt = (time.perf_counter() - t0) / reps
-    rad = SUPPORT[num.kernel_id] * P.hsm
-    cl = neighbours.build(P.x, float(rad.max()))
-    cnt = np.empty(P.n, np.int64)
-    neighbours.count_pairs(P.x, P.n, rad, *cl.unpack(), cnt)
+    # the list rebuilt at every evaluation (the worst case: a node moved past the skin each time)
     t0 = time.perf_counter()
     for _ in range(reps):
-        cl = neighbours.build(P.x, float(rad.max()))
-        neighbours.count_pairs(P.x, P.n, rad, *cl.unpack(), cnt)
+        m.nl.n = -1
+        m.evaluate(P, P.x, P.v, out)
+    dtb = (time.perf_counter() - t0) / reps
+    nl = m.nl
+    listed = float(nl.n_pairs) / P.n
+    in_support = float(m.scratch.cnt.sum()) / P.n
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        nl.rebuild(P.x, P.v, P.hsm, P.active)
     dtn = (time.perf_counter() - t0) / reps
-    return {"n_particles": int(P.n), "threads": threads, "rhs_s": dt,
-            "rhs_particle_evals_per_s": P.n / dt, "mean_neighbours": float(cnt.mean()),
-            "neighbour_pairs_per_s": float(cnt.sum()) / dtn, "first_call_in_process_s": first}
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return {"n_particles": int(P.n), "threads": threads, "rhs_s": dt, "rhs_rebuild_s": dtb,
+            "rhs_particle_evals_per_s": P.n / dt,
+            "rhs_particle_evals_per_s_per_thread": P.n / dt / threads,
+            "rhs_particle_evals_per_s_rebuilding": P.n / dtb,
+            "heun_step_particle_evals_per_s": 2 * P.n / (dt + dtb),
+            "mean_neighbours": in_support, "mean_listed": listed,
+            "neighbour_list_build_s": dtn, "neighbour_pairs_listed_per_s": listed * P.n / dtn,
+            "first_call_in_process_s": first, "peak_rss_mb": peak}
 
 
 def cold(n: int, threads: int) -> float:
@@ -103,8 +124,8 @@ def cold(n: int, threads: int) -> float:
         env = dict(os.environ, NUMBA_CACHE_DIR=d, NUMBA_NUM_THREADS=str(max(threads, 1)))
         root = str(Path(__file__).resolve().parent.parent)
         code = (f"import time,sys; sys.path.insert(0, {root!r}); t=time.perf_counter();"
-                "from benchmarks.bench_rhs import setup; from engine.solver import evaluate;"
-                f"s,ph,nu,P=setup({n}); evaluate(P,P.x,P.v,P.H,s.terrain,s.walls,ph,nu,P.pb);"
+                "from benchmarks.bench_rhs import setup, _model;"
+                f"s,ph,nu,P=setup({n}); m=_model(s,ph,nu,P); m.evaluate(P,P.x,P.v,m.stages[0]);"
                 "print(time.perf_counter()-t)")
         out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
         return float(out.stdout.strip().splitlines()[-1])
@@ -112,7 +133,7 @@ def cold(n: int, threads: int) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--reps", type=int, default=10)
     ap.add_argument("--no-cold", action="store_true")
@@ -126,7 +147,7 @@ def main(argv=None) -> int:
             if th > numba.config.NUMBA_NUM_THREADS:
                 continue
             r = measure(n, th, a.reps if n <= 20_000 else max(2, a.reps // 4))
-            if not a.no_cold:
+            if not a.no_cold and n <= 100_000:
                 r["cold_first_call_s"] = cold(n, th)
             res["results"].append(r)
             print(json.dumps(r), file=sys.stderr)

@@ -26,7 +26,7 @@ from engine.outputs import Recorder
 from engine.rheology import LAWS, pack_params
 from engine.scene import Scene, build_scene
 from engine.select import choose_phases, choose_pore_pressure
-from engine.solver import Cancelled, Numerics, Particles, Physics, simulate
+from engine.solver import STOP_REASONS, Cancelled, Numerics, Particles, Physics, simulate
 
 __all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario"]
 
@@ -76,6 +76,7 @@ def prepare(scn: Scenario, scene: Scene):
     num = Numerics(dim=dim, kernel_id=KERNELS[nm.kernel], integrator=res["integrator"], cfl=res["cfl"],
                    alpha=nm.artificial_viscosity, shepard=nm.height == "shepard", smoothing=nm.smoothing,
                    stop_ke_fraction=nm.stop_ke_fraction, max_steps=nm.max_steps,
+                   time_step=nm.time_step, stop_rule=nm.stop_rule, neighbour_skin=nm.neighbour_skin,
                    hsm_max_factor=nm.smoothing_max_factor or (50.0 if dim == 1 else 2.0),
                    kernel_scale=1.0 / lattice_sum(KERNELS[nm.kernel], dim, nm.smoothing_factor))
     N = scene.n
@@ -200,11 +201,18 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
         "wall_s": res.wall_s,
         "sim_time_s": res.t,
         "stopped_at_s": res.stopped_at_s,
+        "stop_reason": res.stop_reason,
+        "stop_reason_text": STOP_REASONS[res.stop_reason],
+        "numerics": {"time_step": scn.numerics.time_step, "stop_rule": scn.numerics.stop_rule,
+                     "stop_ke_fraction": scn.numerics.stop_ke_fraction,
+                     "cfl": scn.numerics.resolved(scn.scenario.dimension)["cfl"],
+                     "neighbour_list_builds": int(res.n_neighbour_builds)},
         "runout_origin": list(map(float, scene.origin)),
         "spacing_m": scene.spacing,
         "model": {**choice, "rheology": scn.model.rheology["law"], "integrator": prepare_integrator(scn),
                   "dimension": scn.scenario.dimension},
         "front": front,
+        "warnings": list(getattr(scene, "warnings", [])),
     }
     if P.phase is not None:
         out["phases"] = {}

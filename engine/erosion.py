@@ -12,6 +12,7 @@ of eq. 4.66). Flow volume minus eroded bed volume is conserved.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -58,9 +59,15 @@ def _apply(dv, cell_of, demand, avail_vol, taken):
 
 
 class Entrainment:
-    """Callable erosion step for ``solver.simulate`` (one-phase and two-phase solid nodes)."""
+    """Callable erosion step of the time loop (one-phase and two-phase solid nodes).
+
+    It owns its copy of the terrain (``terrain``): the bed it lowers is the one the flow runs
+    on (the solver is given ``entrainment.terrain``), while the scene's DTM stays the
+    original for the outputs."""
 
     def __init__(self, terrain, erodible: np.ndarray, law_id: int, params: np.ndarray, bed_porosity: float = 0.0):
+        terrain = dataclasses.replace(terrain, z=terrain.z.copy(), walls=list(terrain.walls),
+                                      derivs=None)
         self.ter = terrain
         self.law_id = law_id
         self.params = params
@@ -74,9 +81,12 @@ class Entrainment:
         self.volume_eroded = 0.0
         self.bed_porosity = bed_porosity  # two-phase: the pore water of the bed joins the fluid nodes
 
+    @property
+    def terrain(self):
+        return self.ter
+
     def __call__(self, P, e, dt):
         ter = self.ter
-        P._terrain = ter
         ny, nx = ter.z.shape
         area = np.where(P.H > 0, P.M / np.maximum(P.H, 1e-300), 0.0)
         solid = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
@@ -97,7 +107,7 @@ class Entrainment:
         ter.update_derivatives()
         dM = dv
         if P.phase is not None and self.bed_porosity > 0:
-            dM = _split_two_phase(P, dv, cell, ny * nx, self.bed_porosity)
+            dM = _split_two_phase(P, ter, dv, cell, ny * nx, self.bed_porosity)
         Mn = P.M + dM
         P.v = P.v * (P.M / Mn)[:, None]  # entrained material joins at rest
         P.M = Mn
@@ -109,7 +119,7 @@ class Entrainment:
         return self.eroded * self.cos
 
 
-def _split_two_phase(P, dv, cell, ncell, n_bed):
+def _split_two_phase(P, ter, dv, cell, ncell, n_bed):
     """Two phases: the solid node keeps the grains (1 - n_bed) dv; the pore water n_bed dv of
     each DTM cell goes to the fluid nodes in that cell, in proportion to their volumes, or to
     the nearest fluid node where the cell holds none. Returns the volume added per node."""
@@ -121,7 +131,7 @@ def _split_two_phase(P, dv, cell, ncell, n_bed):
     fluid = (P.phase == 1) & P.active
     if fluid.any():
         fx = P.x[fluid]
-        ter_cells = _cells_of(P, fx)
+        ter_cells = _cells_of(ter, fx)
         Mf = P.M[fluid]
         tot = np.zeros(ncell)
         np.add.at(tot, ter_cells, Mf)
@@ -151,8 +161,7 @@ def _split_two_phase(P, dv, cell, ncell, n_bed):
     return dM
 
 
-def _cells_of(P, x):
-    ter = P._terrain
+def _cells_of(ter, x):
     ny, nx = ter.z.shape
     jx = np.clip(np.floor((x[:, 0] - ter.x0) / ter.dx + 0.5).astype(np.int64), 0, nx - 1)
     jy = np.clip(np.floor((x[:, 1] - ter.y0) / ter.dy + 0.5).astype(np.int64), 0, ny - 1) if ny > 1 \

@@ -1,4 +1,5 @@
-"""Explicit Runge-Kutta integrators with friction applied as a projection at every stage.
+"""Explicit Runge-Kutta integrators with friction applied as a projection at every stage,
+and the time-step rules.
 
 Tableaux: ``euler`` (1 stage), ``heun`` (2), ``rk4`` (4, the thesis's, eq. 4.67-4.75).
 Driving accelerations ``a_j`` (pressure, gravity along the terrain, curvature) are combined
@@ -13,6 +14,16 @@ combined velocity without ever reversing it::
 its driving force stays exactly at rest (no creep), and a moving node stops when the
 friction impulse exceeds its momentum, which is how deposits form. For smooth motion the
 scheme reduces to the plain Runge-Kutta method of the tableau.
+
+Time step (``numerics.time_step``), with ``h`` the smoothing length, ``c = sqrt(g_p H)`` the
+wave speed of the mixture depth, ``s`` the node's speed, ``w`` its largest relative speed
+to a neighbour and ``a`` its acceleration, times the CFL number:
+
+* ``thesis`` (eq. 4.76): ``min(h / (s + c), h / (2 w), sqrt(h / |a|))``;
+* ``lagrangian``: ``min(h / (c + w), sqrt(h / |a|))``. The nodes move with the flow, so
+  the advective speed ``s`` carries no stability limit (information crosses a node's
+  support at the wave speed relative to its neighbours, ``c + w``); at 21 m/s over a wave
+  speed of 4 m/s this step is about five times the thesis's.
 """
 
 from __future__ import annotations
@@ -22,6 +33,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from engine.terrain import sample_point as _sample
+
 TABLEAUX = {
     "euler": (np.zeros((1, 1)), np.array([1.0])),
     "heun": (np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([0.5, 0.5])),
@@ -30,6 +43,8 @@ TABLEAUX = {
         np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
     ),
 }
+
+TIME_STEP_RULES = {"lagrangian": 0, "thesis": 1}
 
 
 @njit(parallel=True, cache=True)
@@ -51,3 +66,110 @@ def project_friction(w, F, grad, active, out):
             k = 1.0 - F[i] / s
             out[i, 0] = wx * k
             out[i, 1] = wy * k
+
+
+@njit(cache=True, fastmath=True)
+def stage(x0, v0, Vst, Ast, Fst, Dst, coef, nst, dt, derivs, tx0, ty0, tdx, tdy, active, dim,
+          xo, vo, dH):
+    """x, v of a stage (or the step, with the weights b): x0 + dt sum_j c_j V_j and the
+    friction-projected v0 + dt sum_j c_j a_j at the terrain slope of the new position;
+    dH = dt sum_j c_j dH_j/dt. In 1D the cross-slope components stay 0."""
+    tmp_n = x0.shape[0]
+    for i in range(tmp_n):
+        x = x0[i, 0]
+        y = x0[i, 1]
+        wx = v0[i, 0]
+        wy = v0[i, 1]
+        F = 0.0
+        d = 0.0
+        for j in range(nst):
+            c = coef[j] * dt
+            if c != 0.0:
+                x += c * Vst[j, i, 0]
+                y += c * Vst[j, i, 1]
+                wx += c * Ast[j, i, 0]
+                wy += c * Ast[j, i, 1]
+                F += c * Fst[j, i]
+                d += c * Dst[j, i]
+        dH[i] = d
+        if dim == 1:
+            y = 0.0
+            wy = 0.0
+        xo[i, 0] = x
+        xo[i, 1] = y
+        if not active[i]:
+            vo[i, 0] = 0.0
+            vo[i, 1] = 0.0
+            continue
+        g = np.empty(6)
+        _sample(derivs, tx0, ty0, tdx, tdy, x, y, g)
+        wz = wx * g[1] + wy * g[2]
+        s = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if s <= F or s == 0.0:
+            vo[i, 0] = 0.0
+            vo[i, 1] = 0.0
+        else:
+            k = 1.0 - F / s
+            vo[i, 0] = wx * k
+            vo[i, 1] = wy * k
+
+
+class Stepper:
+    """The stages of one tableau over preallocated arrays (``model.prepare`` holds the stacked
+    accelerations, friction and depth rates of the stages; this holds their velocities)."""
+
+    def __init__(self, name: str, model, P):
+        A, b = TABLEAUX[name]
+        self.A, self.b = A, b
+        self.ns = len(b)
+        self.model = model
+        n = P.n
+        self.V = np.zeros((self.ns, n, 2))
+        self.xk = np.zeros((n, 2))
+        self.xn = np.zeros((n, 2))
+        self.vn = np.zeros((n, 2))
+        self.dH = np.zeros(n)
+        self._dHk = np.zeros(n)
+
+    def step(self, P, dt: float):
+        """One step from (P.x, P.v) with stage 1 already evaluated (model.stages[0]); returns
+        the increment (xn, vn, dH) in the stepper's arrays. P is not changed."""
+        m = self.model
+        ter = m.terrain
+        d = ter.derivs
+        self.V[0][:] = P.v
+        for k in range(1, self.ns):
+            vk = self.V[k]
+            stage(P.x, P.v, self.V, m.A, m.F, m.D, self.A[k], k, dt, d, ter.x0, ter.y0, ter.dx, ter.dy,
+                  P.active, m.num.dim, self.xk, vk, self._dHk)
+            m.evaluate(P, self.xk, vk, m.stages[k])
+        stage(P.x, P.v, self.V, m.A, m.F, m.D, self.b, self.ns, dt, d, ter.x0, ter.y0, ter.dx, ter.dy,
+              P.active, m.num.dim, self.xn, self.vn, self.dH)
+        return self.xn, self.vn, self.dH
+
+
+@njit(cache=True)
+def time_step(hsm, gp, Hw, speed, vrel, a, active, rule):
+    """The stable step before the CFL number (see the module docstring for the rules)."""
+    dt = math.inf
+    for i in range(hsm.shape[0]):
+        if not active[i]:
+            continue
+        h = hsm[i]
+        g = gp[i] if gp[i] > 0.0 else 0.0
+        H = Hw[i] if Hw[i] > 0.0 else 0.0
+        c = math.sqrt(g * H)
+        if rule == 0:
+            d1 = h / (c + vrel[i] + 1e-12)
+        else:
+            d1 = h / (speed[i] + c + 1e-12)
+            d2 = 0.5 * h / (vrel[i] + 1e-12)
+            if d2 < d1:
+                d1 = d2
+        am = math.sqrt(a[i, 0] * a[i, 0] + a[i, 1] * a[i, 1])
+        d3 = math.sqrt(h / (am + 1e-12))
+        if d3 < d1:
+            d1 = d3
+        if d1 < dt:
+            dt = d1
+    return dt

@@ -1,9 +1,18 @@
-"""Cell linked-list neighbour search (thesis 4.8.5).
+"""Neighbour search (thesis 4.8.5): cell lists and Verlet neighbour lists kept over steps.
 
-Cells of size >= the largest support radius; a counting sort gives, for every cell, the
-contiguous slice of particle indices in it. Gather loops visit the 3 x 3 block of cells
-around a particle (1D runs use a single row of cells). ``all_pairs`` is the O(N^2)
-oracle used by the tests only.
+``VerletList`` holds, for every real node i, the nodes j (real nodes and wall ghosts) with
+``|x_i - x_j| < sup (h_i + h_j) / 2 + skin`` at the time of its build, in CSR form
+(``off[i] : off[i + 1]`` of ``nbr``). The gather passes of one evaluation (``engine/rhs.py``)
+walk it and keep the pairs inside the kernel's support. It stays valid while no pair can have
+come closer than the skin allows: with ``d_i = |dx_i - u| + sup max(h_i - h_i,build, 0) / 2``
+(``dx_i`` the displacement since the build, ``u`` the mean displacement where there are no
+walls, else 0) a pair's distance shrinks by at most ``d_i + d_j``, so the list is rebuilt as
+soon as ``2 max_i d_i > skin`` (checked before every evaluation, never skipped).
+
+Cells are sized from the support of the mean smoothing length plus the skin (not the largest
+h), and a node whose support reaches farther visits as many cells as it needs
+(``reach_i``); the one cell walk of the engine is ``_scan``. ``build`` (a plain cell list)
+and ``all_pairs`` (the O(N^2) oracle) serve the gridding and the tests.
 """
 
 from __future__ import annotations
@@ -58,9 +67,7 @@ def _bin(x, active, xmin, ymin, size, ncx, ncy):
 
 def build(x: np.ndarray, radius: float, active: np.ndarray | None = None, reach: int = 1) -> CellList:
     """Cell list of positions ``x`` (N, 2) for interaction radii up to ``radius``: cells of
-    size ``radius / reach``, visited ``reach`` cells either side. reach = 2 (5 x 5 cells) scans
-    ~30 % fewer candidates but measured no faster here (benchmarks/bench_rhs.py), so 1 is the
-    default."""
+    size ``radius / reach``, visited ``reach`` cells either side."""
     size = radius / reach
     if active is None:
         active = np.ones(x.shape[0], np.bool_)
@@ -80,18 +87,16 @@ def build(x: np.ndarray, radius: float, active: np.ndarray | None = None, reach:
 
 
 @njit(cache=True, inline="always")
-def cell_of(px, py, xmin, ymin, size, ncx, ncy):
-    ix = int(math.floor((px - xmin) / size))
-    iy = int(math.floor((py - ymin) / size))
-    return ix, iy
-
-
-@njit(cache=True, inline="always")
-def _count_one(i, x, radius, start, index, xmin, ymin, size, ncx, ncy, reach):
-    """Neighbours j != i of particle i within radius[i]."""
-    ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
+def _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy, out, pos, write):
+    """The cell walk: the nodes j != i within ``sup (h_i + h_j)/2 + skin`` of node i, written
+    to out[pos:] when ``write``; returns their number."""
+    xi = x[i, 0]
+    yi = x[i, 1]
+    hi = hsm[i]
+    reach = int(math.ceil((sup * 0.5 * (hi + hmax) + skin) / size))
+    ix = int(math.floor((xi - xmin) / size))
+    iy = int(math.floor((yi - ymin) / size))
     c = 0
-    r2 = radius[i] * radius[i]
     for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
         for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
             cc = cy * ncx + cx
@@ -99,52 +104,225 @@ def _count_one(i, x, radius, start, index, xmin, ymin, size, ncx, ncy, reach):
                 j = index[k]
                 if j == i:
                     continue
-                dx = x[i, 0] - x[j, 0]
-                dy = x[i, 1] - x[j, 1]
-                if dx * dx + dy * dy < r2:
+                dx = xi - x[j, 0]
+                dy = yi - x[j, 1]
+                rs = sup * 0.5 * (hi + hsm[j]) + skin
+                if dx * dx + dy * dy < rs * rs:
+                    if write:
+                        out[pos + c] = j
                     c += 1
     return c
 
 
 @njit(parallel=True, cache=True)
-def count_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach, out):
-    """Number of neighbours j != i within ``radius[i]`` of each query particle i < nq."""
-    for i in prange(nq):
-        out[i] = _count_one(i, x, radius, start, index, xmin, ymin, size, ncx, ncy, reach)
+def _verlet_count(x, hsm, nreal, active, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
+                  counts):
+    dummy = np.empty(0, np.int32)
+    for i in prange(nreal):
+        if not active[i]:
+            counts[i] = 0
+            continue
+        counts[i] = _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
+                          dummy, 0, False)
+
+
+@njit(parallel=True, cache=True)
+def _verlet_fill(x, hsm, nreal, active, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
+                 off, nbr):
+    for i in prange(nreal):
+        if active[i]:
+            _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
+                  nbr, off[i], True)
 
 
 @njit(cache=True)
-def list_pairs(x, nq, radius, start, index, xmin, ymin, size, ncx, ncy, reach):
-    """All (i, j), i < nq, j != i, |x_i - x_j| < radius[i], as an (M, 2) array."""
-    # counted serially here: a cached serial function calling the cached parallel count_pairs
-    # can crash numba 0.68 when the caches were written by different processes
-    counts = np.zeros(nq, np.int64)
-    for i in range(nq):
-        counts[i] = _count_one(i, x, radius, start, index, xmin, ymin, size, ncx, ncy, reach)
-    out = np.empty((counts.sum(), 2), np.int64)
-    p = 0
-    for i in range(nq):
-        ix, iy = cell_of(x[i, 0], x[i, 1], xmin, ymin, size, ncx, ncy)
-        r2 = radius[i] * radius[i]
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j == i:
-                        continue
-                    dx = x[i, 0] - x[j, 0]
-                    dy = x[i, 1] - x[j, 1]
-                    if dx * dx + dy * dy < r2:
-                        out[p, 0] = i
-                        out[p, 1] = j
-                        p += 1
-    return out
+def _drift(x, x_ref, hsm, h_ref, active, n, sup, use_mean):
+    """Largest d_i = |dx_i - u| + sup max(h_i - h_ref_i, 0) / 2 over the active nodes."""
+    ux = 0.0
+    uy = 0.0
+    if use_mean:
+        m = 0
+        for i in range(n):
+            if active[i]:
+                ux += x[i, 0] - x_ref[i, 0]
+                uy += x[i, 1] - x_ref[i, 1]
+                m += 1
+        if m > 0:
+            ux /= m
+            uy /= m
+    d = 0.0
+    for i in range(n):
+        if not active[i]:
+            continue
+        ex = x[i, 0] - x_ref[i, 0] - ux
+        ey = x[i, 1] - x_ref[i, 1] - uy
+        di = math.sqrt(ex * ex + ey * ey)
+        dh = hsm[i] - h_ref[i]
+        if dh > 0.0:
+            di += 0.5 * sup * dh
+        if di > d:
+            d = di
+    return d
+
+
+@njit(cache=True)
+def ghost_sources(x, hsm, active, nreal, walls, sup, skin):
+    """Wall ghosts of the real nodes within ``sup h_i + skin`` of a wall segment: returns
+    (src, wall) — the node mirrored and the wall index of every ghost."""
+    nw = walls.shape[0]
+    cap = 16
+    src = np.empty(cap, np.int64)
+    wid = np.empty(cap, np.int64)
+    n = 0
+    for w in range(nw):
+        ax_, ay_, bx, by = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
+        tx = bx - ax_
+        ty = by - ay_
+        L = math.sqrt(tx * tx + ty * ty)
+        if L == 0.0:
+            continue
+        tx /= L
+        ty /= L
+        for i in range(nreal):
+            if not active[i]:
+                continue
+            rx = x[i, 0] - ax_
+            ry = x[i, 1] - ay_
+            d = -rx * ty + ry * tx
+            s = rx * tx + ry * ty
+            rad = sup * hsm[i] + skin
+            if abs(d) >= rad or s < -rad or s > L + rad:
+                continue
+            if n == cap:
+                cap *= 2
+                src2 = np.empty(cap, np.int64)
+                wid2 = np.empty(cap, np.int64)
+                src2[:n] = src[:n]
+                wid2[:n] = wid[:n]
+                src, wid = src2, wid2
+            src[n] = i
+            wid[n] = w
+            n += 1
+    return src[:n], wid[:n]
+
+
+@njit(cache=True, fastmath=True)
+def mirror_ghosts(x, v, hsm, nreal, src, wid, walls, sup, X, V, ACT):
+    """Ghost g = nreal + k: the mirror image of node src[k] across wall wid[k], its normal
+    velocity reversed (free slip); active while the node lies within ``sup h`` of the wall."""
+    for k in range(src.shape[0]):
+        i = src[k]
+        w = wid[k]
+        ax_, ay_, bx, by = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
+        tx = bx - ax_
+        ty = by - ay_
+        L = math.sqrt(tx * tx + ty * ty)
+        tx /= L
+        ty /= L
+        nx_ = -ty
+        ny_ = tx
+        rx = x[i, 0] - ax_
+        ry = x[i, 1] - ay_
+        d = rx * nx_ + ry * ny_
+        s = rx * tx + ry * ty
+        rad = sup * hsm[i]
+        g = nreal + k
+        X[g, 0] = x[i, 0] - 2.0 * d * nx_
+        X[g, 1] = x[i, 1] - 2.0 * d * ny_
+        vn = v[i, 0] * nx_ + v[i, 1] * ny_
+        V[g, 0] = v[i, 0] - 2.0 * vn * nx_
+        V[g, 1] = v[i, 1] - 2.0 * vn * ny_
+        ACT[g] = not (abs(d) >= rad or s < -rad or s > L + rad)
+
+
+class VerletList:
+    """Neighbour lists of the real nodes over the real nodes and their wall ghosts, kept
+    while valid (see the module docstring); ``n_builds`` counts the rebuilds."""
+
+    def __init__(self, support: float, skin_factor: float, walls: np.ndarray):
+        self.sup = support
+        self.skin_factor = skin_factor
+        self.walls = walls
+        self.n = -1
+        self.skin = 0.0
+        self.x_ref = np.zeros((0, 2))
+        self.h_ref = np.zeros(0)
+        self.off = np.zeros(1, np.int64)
+        self.nbr = np.zeros(0, np.int32)
+        self.src = np.zeros(0, np.int64)
+        self.wid = np.zeros(0, np.int64)
+        self.n_builds = 0
+        self.n_checks = 0
+        self.X = np.zeros((0, 2))  # positions of real nodes and ghosts at the build
+        self.ACT = np.zeros(0, np.bool_)
+
+    @property
+    def ng(self) -> int:
+        return int(self.src.shape[0])
+
+    def valid(self, x: np.ndarray, hsm: np.ndarray, active: np.ndarray) -> bool:
+        self.n_checks += 1
+        if x.shape[0] != self.n:
+            return False
+        d = _drift(x, self.x_ref, hsm, self.h_ref, active, self.n, self.sup, self.walls.shape[0] == 0)
+        return 2.0 * d <= self.skin
+
+    def ensure(self, x, v, hsm, active) -> bool:
+        """Rebuild if the list may miss a pair; returns True when it was rebuilt."""
+        if self.valid(x, hsm, active):
+            return False
+        self.rebuild(x, v, hsm, active)
+        return True
+
+    def rebuild(self, x, v, hsm, active):
+        n = x.shape[0]
+        self.n = n
+        act_h = hsm[active] if active.any() else hsm
+        h_typ = float(act_h.mean()) if act_h.size else 1.0
+        hmax = float(act_h.max()) if act_h.size else 1.0
+        self.skin = self.skin_factor * self.sup * h_typ
+        if self.walls.shape[0]:
+            self.src, self.wid = ghost_sources(x, hsm, active, n, self.walls, self.sup, self.skin)
+        else:
+            self.src = np.zeros(0, np.int64)
+            self.wid = np.zeros(0, np.int64)
+        ng = self.src.shape[0]
+        if self.X.shape[0] != n + ng:
+            self.X = np.empty((n + ng, 2))
+            self.ACT = np.empty(n + ng, np.bool_)
+            self._V = np.empty((n + ng, 2))
+            self._H = np.empty(n + ng)
+        self.X[:n] = x
+        self.ACT[:n] = active
+        self._H[:n] = hsm
+        if ng:
+            mirror_ghosts(x, v, hsm, n, self.src, self.wid, self.walls, self.sup, self.X, self._V, self.ACT)
+            self.ACT[n:] = True  # every candidate ghost is binned
+            self._H[n:] = hsm[self.src]
+        size = self.sup * h_typ + self.skin
+        cl = build(self.X, size, self.ACT)
+        counts = np.empty(n, np.int64)
+        args = (self.X, self._H, n, self.ACT, self.sup, self.skin, hmax, cl.start, cl.index, cl.xmin,
+                cl.ymin, cl.size, cl.ncx, cl.ncy)
+        _verlet_count(*args, counts)
+        off = np.zeros(n + 1, np.int64)
+        np.cumsum(counts, out=off[1:])
+        if self.nbr.shape[0] < off[-1]:
+            self.nbr = np.empty(int(off[-1] * 1.25) + 16, np.int32)
+        _verlet_fill(*args, off, self.nbr)
+        self.off = off
+        self.x_ref = x.copy()
+        self.h_ref = hsm.copy()
+        self.n_builds += 1
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.off[-1])
 
 
 @njit(cache=True)
 def all_pairs(x, nq, radius, active):
-    """O(N^2) oracle of ``list_pairs``."""
+    """O(N^2) oracle: all (i, j), i < nq, j != i, both active, |x_i - x_j| < radius[i]."""
     n = x.shape[0]
     res = []
     for i in range(nq):

@@ -10,7 +10,7 @@ Release thickness is given normal to the bed; the nodes carry the vertical depth
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,7 @@ class Scene:
     erodible: np.ndarray | None  # (ny, nx) erodible depth (m)
     origin: tuple[float, float]
     release_grid: np.ndarray  # (ny, nx) release thickness on the grid (normal, m)
+    warnings: list = field(default_factory=list)  # messages for the run's summary
 
     @property
     def n(self):
@@ -140,11 +141,8 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
         ext_x = bx[1] - bx[0]
         ext_y = by[1] - by[0]
         area = len(xs_i) * ter.dx * (ter.dy if dim == 2 else 1.0)
-    if scn.numerics.spacing is not None:
-        s = scn.numerics.spacing
-    else:
-        s = area / nres["particles"] if dim == 1 else math.sqrt(area / nres["particles"])
     small = min(ext_x, ext_y) if dim == 2 else ext_x
+    s, warnings = _spacing(scn, nres, ter, dim, area, small)
     if s > small:
         raise ScenarioError(f"spacing {s:g} m is larger than the release ({small:g} m across)",
                             field="numerics.spacing")
@@ -197,4 +195,41 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     else:
         k = int(np.argmin(d[:, 0]))
         origin = (float(x[k, 0]), float(x[k, 1]))
-    return Scene(ter, x, h0, H0, M, s, walls_a, drained, erod, origin, rel_grid)
+    return Scene(ter, x, h0, H0, M, s, walls_a, drained, erod, origin, rel_grid, warnings)
+
+
+def _spacing(scn: Scenario, nres: dict, ter, dim: int, area: float, small: float):
+    """The initial particle spacing and any warning about it.
+
+    Given: ``numerics.spacing``, or a target count ``numerics.particles``. Else the preset:
+    in 2D ``spacing_cells`` x the DTM cell, no coarser than the release's smallest extent
+    over ``across`` nodes (a resolution of the scene, not a count); in 1D the release length
+    over ``across`` nodes. The count this gives is estimated from the release area before any
+    node exists and held to ``numerics.max_particles``: a preset is coarsened to the budget
+    (with a warning), a given spacing or count over it is refused."""
+    nm = scn.numerics
+    budget = nm.max_particles
+
+    def count(sp):
+        return area / sp if dim == 1 else area / (sp * sp)
+
+    def for_count(k):
+        return area / k if dim == 1 else math.sqrt(area / k)
+
+    if nm.spacing is not None or nres["particles"] is not None:
+        key = "numerics.spacing" if nm.spacing is not None else "numerics.particles"
+        s = nm.spacing if nm.spacing is not None else for_count(nres["particles"])
+        if count(s) > budget * 1.05:
+            raise ScenarioError(f"{count(s):.3g} particles (release area {area:.4g} over spacing {s:.4g} m) "
+                                f"exceed numerics.max_particles = {budget}", field=key)
+        return s, []
+    if dim == 1:
+        s = small / nres["across"]
+    else:
+        cell = min(ter.dx, ter.dy) if ter.z.shape[0] > 1 else ter.dx
+        s = min(nres["spacing_cells"] * cell, small / nres["across"])
+    if count(s) > budget:
+        s2 = for_count(budget)
+        return s2, [f"numerics.fidelity = {nm.fidelity!r} asks for {count(s):.3g} particles at spacing "
+                    f"{s:.4g} m, over numerics.max_particles = {budget}: coarsened to {s2:.4g} m"]
+    return s, []

@@ -1,21 +1,11 @@
-"""One right-hand side and the time loop (thesis 4.8; MODEL.md sections 2, 5, 7).
+"""The time loop (thesis 4.8): one step as a pipeline of named pieces.
 
-Plan coordinates ``x = (x1, x2)`` with the terrain ``Z(x)``; the state of node i is its
-plan position, plan velocity ``v`` (the bed-parallel velocity is ``V = (v, v.gradZ)``),
-volume ``M``, vertical depth ``H`` and basal excess pore pressure. The particle is
-constrained to the surface; with ``G = grad Z`` its plan acceleration is
-
-    a = (I - G G^T / (1 + |G|^2)) [ -(g + v^T Hess(Z) v) G  + F_pressure ]   - f V/|V| (plan part)
-
-so a mass on a plane of slope theta accelerates along the bed at ``g sin(theta)``, the
-bed carries the normal acceleration ``g_n = (g + v^T Hess v) cos(theta)`` (gravity plus
-the centripetal term of a curved path, section 2.3.6), and the depth-integrated pressure
-is ``P = 1/2 g_p H^2`` with ``g_p = g_n cos(theta)`` (the along-bed pressure gradient
-``-g cos(theta) dh/ds`` in normal depth ``h = H cos(theta)``). Friction ``f = tau_B/(rho h)``
-acts against V and is applied by the integrator's projection (never reverses a node).
-
-The loop does no I/O: ``simulate`` calls ``on_output(snapshot)`` at output times and
-``progress(t, info)`` every ~0.5 s of wall time.
+Each step: stage 1 of the right-hand side at the current state (``engine/rhs.py``), observe
+(outputs, stop criterion: ``Observer``), the time step (``engine/integrators.py``), the
+Runge-Kutta stages (``Stepper``), then the sub-steps the scene needs (``engine/substeps.py``:
+walls, drag, pore pressure, smoothing, leaving the terrain, entrainment), chosen once before
+the loop. The loop does no I/O: ``simulate`` calls ``on_output(snapshot)`` at output times
+and ``progress(t, info)`` every ~0.5 s of wall time.
 """
 
 from __future__ import annotations
@@ -25,14 +15,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from engine import fd_column, neighbours, sph
 from engine.errors import NumericalInstability
-from engine.integrators import TABLEAUX, project_friction
-from engine.kernels import SUPPORT
-from engine.rheology import basal_tau
-from engine.terrain import sample_point
+from engine.integrators import TIME_STEP_RULES, Stepper, time_step
+from engine.rhs import model_for
+from engine.substeps import Increment, LeaveDomain, pipeline
 
 
 class Cancelled(Exception):
@@ -86,6 +74,9 @@ class Numerics:
     stop_ke_fraction: float = 0.01
     max_steps: int = 2_000_000
     kernel_scale: float = 1.0  # 1 / (lattice sum of the kernel at the initial spacing)
+    time_step: str = "thesis"  # thesis (eq. 4.76) | lagrangian
+    stop_rule: str = "energy_and_moving"  # energy_and_moving | energy
+    neighbour_skin: float = 0.2  # Verlet skin as a fraction of the kernel support
 
 
 @dataclass
@@ -99,15 +90,6 @@ class Particles:
     active: np.ndarray  # (N,) bool: False once a node leaves the terrain
     p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
     phase: np.ndarray | None = None  # (N,) int8: 0 solid / mixture, 1 fluid (two-phase runs)
-    hmix_prev: np.ndarray | None = None
-    _terrain: object = None
-    por_prev: np.ndarray | None = None
-    Hsum: np.ndarray | None = None  # plain-summation depth of the last accepted evaluation
-    Hsum_new: np.ndarray | None = None
-    nbr_cap: int = 48  # capacity of the per-node neighbour list (grows when needed)
-    _phase0: np.ndarray | None = None
-    _zeros: np.ndarray | None = None
-    _nbr: np.ndarray | None = None
 
     @property
     def n(self):
@@ -115,22 +97,17 @@ class Particles:
 
     def phase_or_zeros(self) -> np.ndarray:
         """The phase of every node (all 0, the mixture, in one-phase runs)."""
-        if self.phase is not None:
-            return self.phase
-        if self._phase0 is None or self._phase0.shape[0] != self.n:
-            self._phase0 = np.zeros(self.n, np.int8)
-        return self._phase0
+        return self.phase if self.phase is not None else np.zeros(self.n, np.int8)
 
-    def zeros(self) -> np.ndarray:
-        if self._zeros is None or self._zeros.shape[0] != self.n:
-            self._zeros = np.zeros(self.n)
-        return self._zeros
 
-    def neighbour_buffer(self) -> np.ndarray:
-        """The (N, nbr_cap) neighbour-list buffer, reused between evaluations."""
-        if self._nbr is None or self._nbr.shape != (self.n, self.nbr_cap):
-            self._nbr = np.empty((self.n, self.nbr_cap), np.int32)
-        return self._nbr
+# Why a run ended (``RunResult.stop_reason``, reported in summary.json).
+STOP_REASONS = {
+    "stopped": "the flow came to rest (stop criterion met)",
+    "at_rest": "nothing moved: the released mass is held at rest",
+    "end_time": "end_time reached before the flow came to rest",
+    "all_left": "every node left the DTM",
+    "max_steps": "numerics.max_steps reached",
+}
 
 
 @dataclass
@@ -144,401 +121,110 @@ class RunResult:
     volume_left_domain: float
     peak_ke: float
     history: list = field(default_factory=list)
+    stop_reason: str = "end_time"
+    n_neighbour_builds: int = 0
 
 
-# --------------------------------------------------------------------------- kernels
-@njit(parallel=True, fastmath=True, cache=True)
-def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
-                     law_ids, params, rho_f, phase, buoy_H, rho_w, drained_grid,
-                     gp, fg, f, hn, cos_t, speed, grad, gn, drained):
-    """Per node: terrain slope and curvature, normal gravity, gravity force, friction.
-
-    The basal law of node i is ``law_ids[phase[i]]`` with ``params[phase[i]]``; the friction
-    deceleration is ``tau / (rho_f[phase] h)``. ``buoy_H`` is the (vertical) depth of pore
-    water whose hydrostatic pressure unloads the grain contacts (two-phase solid nodes;
-    zero otherwise): the law sees ``p_b + rho_w g_n buoy_H cos``.
-    """
-    n = x.shape[0]
-    ny = derivs.shape[1]
-    nx = derivs.shape[2]
-    for i in prange(n):
-        tmp = np.empty(6)
+@njit(cache=True)
+def _observe(M, speed, a, H, active):
+    """(kinetic energy / rho, active volume, volume faster than 0.1 m/s, all finite)."""
+    ke = 0.0
+    vol = 0.0
+    mov = 0.0
+    ok = True
+    for i in range(M.shape[0]):
         if not active[i]:
-            gp[i] = 0.0
-            fg[i, 0] = 0.0
-            fg[i, 1] = 0.0
-            f[i] = 0.0
-            hn[i] = 0.0
-            cos_t[i] = 1.0
-            speed[i] = 0.0
-            grad[i, 0] = 0.0
-            grad[i, 1] = 0.0
-            gn[i] = g
-            drained[i] = False
             continue
-        px = x[i, 0]
-        py = x[i, 1]
-        sample_point(derivs, x0, y0, dx, dy, px, py, tmp)
-        fx = (px - x0) / dx
-        fy = (py - y0) / dy if ny > 1 else 0.0
-        zx = tmp[1]
-        zy = tmp[2]
-        g2 = zx * zx + zy * zy
-        c = 1.0 / math.sqrt(1.0 + g2)
-        vx = v[i, 0]
-        vy = v[i, 1]
-        q = 0.0
-        if curvature:
-            q = vx * vx * tmp[3] + 2.0 * vx * vy * tmp[4] + vy * vy * tmp[5]
-        lam = (g + q) * c  # normal acceleration on the bed
-        if lam < 0.0:
-            lam = 0.0
-        gn[i] = lam
-        gp[i] = lam * c
-        fg[i, 0] = -(g + q) * zx
-        fg[i, 1] = -(g + q) * zy
-        h = H[i] * c
-        hn[i] = h
-        cos_t[i] = c
-        vz = vx * zx + vy * zy
-        s = math.sqrt(vx * vx + vy * vy + vz * vz)
-        speed[i] = s
-        grad[i, 0] = zx
-        grad[i, 1] = zy
-        # permeable zone: nearest cell of the drained raster
-        jx = int(math.floor(fx + 0.5))
-        jy = int(math.floor(fy + 0.5)) if ny > 1 else 0
-        dr = False
-        if drained_grid.shape[0] > 1 or drained_grid.shape[1] > 1:
-            if 0 <= jx < nx and 0 <= jy < ny:
-                dr = drained_grid[jy, jx] != 0
-        drained[i] = dr
-        if h > 1e-9:
-            ph = phase[i]
-            pbe = pb[i] + rho_w * lam * buoy_H[i] * c
-            tau = basal_tau(law_ids[ph], h, s, pbe, lam / g, params[ph])
-            f[i] = tau / (rho_f[ph] * h)
-        else:
-            f[i] = 0.0
+        s = speed[i]
+        ke += M[i] * s * s
+        vol += M[i]
+        if s > 0.1:
+            mov += M[i]
+        if not (math.isfinite(a[i, 0]) and math.isfinite(a[i, 1]) and math.isfinite(H[i])):
+            ok = False
+    return 0.5 * ke, vol, mov, ok
 
 
-@njit(parallel=True, fastmath=True, cache=True)
-def combine(acc_p, fg, grad, active, out):
-    """a = (I - G G^T/(1+|G|^2)) (F_pressure + F_gravity)."""
-    for i in prange(acc_p.shape[0]):
-        if not active[i]:
-            out[i, 0] = 0.0
-            out[i, 1] = 0.0
-            continue
-        gx = acc_p[i, 0] + fg[i, 0]
-        gy = acc_p[i, 1] + fg[i, 1]
-        zx = grad[i, 0]
-        zy = grad[i, 1]
-        k = (zx * gx + zy * gy) / (1.0 + zx * zx + zy * zy)
-        out[i, 0] = gx - k * zx
-        out[i, 1] = gy - k * zy
+class Observer:
+    """Outputs at output times and the stop criterion, once per step at stage 1."""
+
+    def __init__(self, phys, num, end_time, output_interval, on_output):
+        self.rho, self.num = phys.rho, num
+        self.end, self.dt_out, self.on_output = end_time, output_interval, on_output
+        self.next_out = 0.0
+        self.peak_ke = 0.0
+        self.history: list = []
+        self.last_t = None
+
+    def _emit(self, P, rhs, t, ke):
+        self.history.append({"t": t, "ke": ke})
+        self.last_t = t
+        if self.on_output is not None:
+            self.on_output(_snapshot(P, rhs, t, ke))
+
+    def __call__(self, P, rhs, t, n_steps) -> str | None:
+        """Emit what is due; return why the run ends now, or None."""
+        num = self.num
+        ke, vol, moving, ok = _observe(P.M, rhs.speed, rhs.a, rhs.H, P.active)
+        if not ok:
+            raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps})")
+        ke *= self.rho
+        self.peak_ke = max(self.peak_ke, ke)
+        scale = max(1.0, self.end)
+        if t >= self.next_out - 1e-9 * scale:
+            self._emit(P, rhs, t, ke)
+            self.next_out += self.dt_out
+        reason = None
+        if t >= self.end - 1e-12 * scale:
+            reason = "end_time"
+        elif vol == 0.0 and not P.active.any():
+            reason = "all_left"
+        elif num.stop_ke_fraction > 0 and self.peak_ke > 0 and ke < num.stop_ke_fraction * self.peak_ke \
+                and (num.stop_rule == "energy" or moving < 0.01 * vol) and t > 2 * self.dt_out:
+            reason = "stopped"
+        elif num.stop_ke_fraction > 0 and self.peak_ke == 0.0 and t > min(self.end, 1.0):
+            reason = "at_rest"
+        elif n_steps >= num.max_steps:
+            reason = "max_steps"
+        if reason is not None and self.last_t != t:
+            self._emit(P, rhs, t, ke)
+        return reason
 
 
-@njit(parallel=True, cache=True)
-def cosine_update(pb, hn, dH, cos_t, gp, c_v, rho_prime, rho_w, drained, dt, out):
-    """Quarter-cosine pore pressure (eq. 4.63), integrated exactly over dt:
-    d(dp_b)/dt = rho' g_p dH/dt - beta dp_b,  beta = pi^2 c_v / (4 h^2)."""
-    for i in prange(pb.shape[0]):
-        h = hn[i]
-        if h <= 1e-9:
-            out[i] = 0.0
-            continue
-        if drained[i]:
-            # a permeable base drains the whole column in this model (MODEL.md section 5)
-            out[i] = -rho_w * gp[i] / cos_t[i] * h if cos_t[i] > 0 else 0.0
-            continue
-        src = rho_prime * gp[i] * dH[i]
-        beta = math.pi * math.pi * c_v / (4.0 * h * h)
-        z = beta * dt
-        if z < 1e-12:
-            out[i] = pb[i] + src
-        else:
-            e = math.exp(-z)
-            out[i] = pb[i] * e + src * (1.0 - e) / z
-
-
-# --------------------------------------------------------------------------- evaluation
-class _Eval:
-    """Work arrays of one right-hand-side evaluation (allocated once per run)."""
-
-    def __init__(self, n):
-        self.gp = np.empty(n)
-        self.fg = np.empty((n, 2))
-        self.f = np.empty(n)
-        self.hn = np.empty(n)
-        self.cos = np.empty(n)
-        self.speed = np.empty(n)
-        self.grad = np.empty((n, 2))
-        self.gn = np.empty(n)
-        self.drained = np.zeros(n, np.bool_)
-        self.accp = np.empty((n, 2))
-        self.dHdt = np.empty(n)
-        self.vrel = np.empty(n)
-        self.hmix = None  # two-phase only: mixture depth, porosity (evaluate2)
-        self.por = None
-
-
-def evaluate(P: Particles, x, v, H_prev, terrain, walls, phys: Physics, num: Numerics, pb):
-    """One right-hand side at (x, v): returns (a, f, dHdt, H, eval-arrays)."""
-    if P.phase is not None:
-        from engine.twophase_solver import evaluate2
-
-        return evaluate2(P, x, v, H_prev, terrain, walls, phys, num, pb)
-    n = x.shape[0]
-    sup = SUPPORT[num.kernel_id]
-    hsm = P.hsm
-    active = P.active
-    if walls.shape[0]:
-        src, gx, gv = sph.wall_ghosts(x, v, P.M, H_prev, hsm, active, n, walls, sup)
-    else:
-        src = np.zeros(0, np.int64)
-    if src.shape[0]:
-        X = np.concatenate((x, gx))
-        V = np.concatenate((v, gv))
-        M = np.concatenate((P.M, P.M[src]))
-        HS = np.concatenate((hsm, hsm[src]))
-        act = np.concatenate((active, np.ones(src.shape[0], np.bool_)))
-    else:
-        X, V, M, HS, act = x, v, P.M, hsm, active
-    amax = float(hsm[active].max()) if active.any() else float(hsm.max())
-    cl = neighbours.build(X, sup * amax, act)
-    cells = cl.unpack()
-    # Shepard normalization (eq. 4.80) with the partition-of-unity weights M_j / H_j of the
-    # previous evaluation's plain summation (one pass instead of two).
-    Hsum_prev = P.Hsum if P.Hsum is not None else H_prev
-    inv = np.where(Hsum_prev > 0, P.M / np.maximum(Hsum_prev, 1e-300), 0.0)
-    inv_all = np.concatenate((inv, inv[src])) if src.shape[0] else inv
-    Hall = np.empty(X.shape[0])
-    Hsum = np.empty(n)
-    nnb = np.empty(n, np.int32)
-    while True:
-        nbr = P.neighbour_buffer()
-        sph.depth(X, M, inv_all, HS, act, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
-                  *cells, Hall[:n], Hsum, nbr, nnb)
-        mx = int(nnb.max()) if n else 0
-        if mx <= P.nbr_cap:
-            break
-        P.nbr_cap = mx + 8  # more neighbours than the list holds: enlarge and redo
-    if src.shape[0]:
-        Hall[n:] = Hall[src]
-    P.Hsum_new = Hsum
-    H = Hall[:n]
-    e = _Eval(n)
-    d = terrain.derivs
-    drained_grid = phys.drained if phys.drained is not None else np.zeros((1, 1), np.int8)
-    law_ids, params2, rho_f = phys.laws()
-    terrain_friction(d, terrain.x0, terrain.y0, terrain.dx, terrain.dy, x, v, H, pb, active,
-                     phys.g, phys.curvature, law_ids, params2, rho_f, P.phase_or_zeros(), P.zeros(),
-                     phys.rho_w, drained_grid,
-                     e.gp, e.fg, e.f, e.hn, e.cos, e.speed, e.grad, e.gn, e.drained)
-    gp_all = np.concatenate((e.gp, e.gp[src])) if src.shape[0] else e.gp
-    cw = np.sqrt(np.maximum(gp_all, 0.0) * np.maximum(Hall, 0.0))
-    sph.pressure_forces(X, V, M, Hall, HS, gp_all, cw, act, n, num.kernel_id, num.dim, num.alpha,
-                        nbr, nnb, e.accp, e.dHdt, e.vrel)
-    a = np.empty((n, 2))
-    combine(e.accp, e.fg, e.grad, active, a)
-    if num.dim == 1:
-        a[:, 1] = 0.0
-    return a, e.f, e.dHdt, H, e
-
-
-def time_step(P: Particles, e: _Eval, a, num: Numerics) -> float:
-    act = P.active
-    if not act.any():
-        return math.inf
-    hsm = P.hsm[act]
-    Hw = e.hmix if e.hmix is not None else P.H  # wave speed of the mixture depth
-    c = np.sqrt(np.maximum(e.gp[act], 0.0) * np.maximum(Hw[act], 0.0))
-    s = e.speed[act]
-    dt1 = np.min(hsm / (s + c + 1e-12))
-    vr = e.vrel[act]
-    dt2 = 0.5 * np.min(hsm / (vr + 1e-12))
-    am = np.sqrt(a[act, 0] ** 2 + a[act, 1] ** 2)
-    dt3 = np.min(np.sqrt(hsm / (am + 1e-12)))
-    return num.cfl * min(dt1, dt2, dt3)
-
-
-# --------------------------------------------------------------------------- loop
 def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numerics,
              end_time: float, output_interval: float, on_output=None, progress=None,
              erosion=None) -> RunResult:
-    """Integrate from t = 0 to ``end_time`` (or until the stop criterion)."""
-    A, b = TABLEAUX[num.integrator]
-    ns = len(b)
+    """Integrate from t = 0 to ``end_time`` (or until the flow has stopped)."""
     walls = np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, 4)
-    t = 0.0
-    n_steps = 0
-    n_rhs = 0
-    peak_ke = 0.0
-    stopped_at = None
-    wall0 = time.perf_counter()
-    last_prog = wall0
-    next_out = 0.0
-    hsm0 = P.hsm.copy()
-    kmon = hsm0 / np.maximum(P.M / np.maximum(P.H, 1e-12), 1e-300) ** (1.0 / num.dim)
-    vol_out = 0.0
-    rho_prime = phys.rho_b
-    nz = phys.nz
-    if phys.pore_model == "fd" and P.p is None:
-        P.p = np.zeros((P.n, nz))
-        fd_column.init_profile(P.pb, nz, P.p)
-    history = []
+    terrain = erosion.terrain if erosion is not None else terrain
+    model = model_for(P, terrain, walls, phys, num)
+    stepper = Stepper(num.integrator, model, P)
+    model.prepare(P, stepper.ns)
+    steps = pipeline(model, P, phys, num, terrain, walls, erosion)
+    observe = Observer(phys, num, end_time, output_interval, on_output)
+    rule = TIME_STEP_RULES[num.time_step]
+    rhs0 = model.stages[0]
+    t, n_steps, n_rhs = 0.0, 0, 0
+    wall0 = last_prog = time.perf_counter()
     while True:
-        # stage 1 at the current state
-        a1, f1, dh1, H1, e1 = evaluate(P, P.x, P.v, P.H, terrain, walls, phys, num, P.pb)
+        model.evaluate(P, P.x, P.v, rhs0)
+        model.accept(P, rhs0)
         n_rhs += 1
-        P.H = H1
-        P.Hsum = P.Hsum_new
-        if not np.all(np.isfinite(a1[P.active])) or not np.all(np.isfinite(H1[P.active])):
-            raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps})")
-        ke = 0.5 * phys.rho * float(np.sum(P.M[P.active] * e1.speed[P.active] ** 2))
-        peak_ke = max(peak_ke, ke)
-        # outputs
-        if t >= next_out - 1e-9 * max(1.0, end_time):
-            snap = _snapshot(P, e1, t, ke)
-            history.append({"t": t, "ke": ke})
-            if on_output is not None:
-                on_output(snap)
-            next_out += output_interval
-        # stop?
-        if t >= end_time - 1e-12 * max(1.0, end_time):
+        reason = observe(P, rhs0, t, n_steps)
+        if reason is not None:
             break
-        moving = P.active & (e1.speed > 0.1)
-        vol_act = float(P.M[P.active].sum())
-        frac_moving = float(P.M[moving].sum()) / vol_act if vol_act > 0 else 0.0
-        if num.stop_ke_fraction > 0 and peak_ke > 0 and ke < num.stop_ke_fraction * peak_ke \
-                and frac_moving < 0.01 and t > 2 * output_interval:
-            stopped_at = t
-            if on_output is not None and history[-1]["t"] != t:
-                on_output(_snapshot(P, e1, t, ke))
-            break
-        if num.stop_ke_fraction > 0 and peak_ke == 0.0 and t > min(end_time, 1.0):
-            stopped_at = t  # nothing moves: the mass is held at rest
-            if on_output is not None and history[-1]["t"] != t:
-                on_output(_snapshot(P, e1, t, ke))
-            break
-        if n_steps >= num.max_steps:
-            break
-        dt = time_step(P, e1, a1, num)
-        dt = min(dt, next_out - t, end_time - t, output_interval)
+        dt = num.cfl * time_step(P.hsm, rhs0.gp, rhs0.hmix, rhs0.speed, rhs0.vrel, rhs0.a, P.active, rule)
+        dt = min(dt, observe.next_out - t, end_time - t, output_interval)
         if not dt > 0:
-            dt = max(next_out - t, 1e-9)
-        # Runge-Kutta stages with friction projection
-        x0, v0 = P.x, P.v
-        As = [a1]
-        Fs = [f1]
-        Vs = [v0]
-        Ds = [dh1]
-        Hprev = H1
-        for k in range(1, ns):
-            xk = x0.copy()
-            wk = v0.copy()
-            Fk = np.zeros(P.n)
-            for j in range(k):
-                if A[k, j] != 0.0:
-                    xk += dt * A[k, j] * Vs[j]
-                    wk += dt * A[k, j] * As[j]
-                    Fk += dt * A[k, j] * Fs[j]
-            vk = np.empty_like(wk)
-            grad = terrain.sample(xk)[:, 1:3]
-            project_friction(wk, Fk, grad, P.active, vk)
-            ak, fk, dhk, Hk, _ = evaluate(P, xk, vk, Hprev, terrain, walls, phys, num, P.pb)
-            n_rhs += 1
-            Hprev = Hk
-            As.append(ak)
-            Fs.append(fk)
-            Vs.append(vk)
-            Ds.append(dhk)
-        xn = x0.copy()
-        wn = v0.copy()
-        Fn = np.zeros(P.n)
-        dH = np.zeros(P.n)
-        for j in range(ns):
-            xn += dt * b[j] * Vs[j]
-            wn += dt * b[j] * As[j]
-            Fn += dt * b[j] * Fs[j]
-            dH += dt * b[j] * Ds[j]
-        vn = np.empty_like(wn)
-        grad = terrain.sample(xn)[:, 1:3]
-        project_friction(wn, Fn, grad, P.active, vn)
-        if num.dim == 1:
-            xn[:, 1] = 0.0
-            vn[:, 1] = 0.0
-        if walls.shape[0]:
-            sph.enforce_walls(x0, xn, vn, P.active, walls)
-        two = P.phase is not None
-        if two:
-            from engine.twophase_solver import drag_step
-
-            P.x, P.v = xn, vn
-            drag_step(P, e1, phys, num, dt)
-            xn, vn = P.x, P.v
-        # pore pressure
-        if two and phys.pore_model != "none":
-            # mixture depth change at the solid nodes over the step (lagged by one step)
-            hmix = e1.hmix * e1.cos
-            if P.hmix_prev is not None:
-                dHm = (e1.hmix - P.hmix_prev)
-            else:
-                dHm = np.zeros(P.n)
-            P.hmix_prev = e1.hmix.copy()
-            if phys.pore_model == "fd":
-                por_prev = P.por_prev if P.por_prev is not None else e1.por
-                P.por_prev = e1.por.copy()
-                h_old = np.maximum(hmix - dHm * e1.cos, 0.0)
-                pn = np.empty_like(P.p)
-                fd_column.fd_step(P.p, h_old, hmix, np.clip(por_prev, 0, 0.999), np.clip(e1.por, 0, 0.999),
-                                  np.full(P.n, phys.c_v), np.full(P.n, phys.E_m), rho_prime * e1.gn,
-                                  phys.rho_w * e1.gn, e1.drained, dt, phys.fd_scheme, phys.fd_theta, pn)
-                pn[P.phase != 0] = 0.0
-                P.p = pn
-                P.pb = pn[:, 0].copy()
-            else:
-                pbn = np.empty(P.n)
-                cosine_update(P.pb, hmix, dHm, e1.cos, e1.gp, phys.c_v, rho_prime, phys.rho_w,
-                              e1.drained, dt, pbn)
-                P.pb = np.where(P.phase == 0, pbn, 0.0)
-        elif phys.pore_model == "cosine":
-            pbn = np.empty(P.n)
-            cosine_update(P.pb, e1.hn, dH, e1.cos, e1.gp, phys.c_v, rho_prime, phys.rho_w,
-                          e1.drained, dt, pbn)
-            P.pb = pbn
-        elif phys.pore_model == "fd":
-            h_old = e1.hn
-            h_new = np.maximum(e1.hn + dH * e1.cos, 0.0)
-            nn = np.zeros(P.n)
-            cv = np.full(P.n, phys.c_v)
-            Em = np.full(P.n, phys.E_m)
-            rpg = rho_prime * e1.gn
-            rwg = phys.rho_w * e1.gn
-            pn = np.empty_like(P.p)
-            fd_column.fd_step(P.p, h_old, h_new, nn, nn, cv, Em, rpg, rwg, e1.drained, dt,
-                              phys.fd_scheme, phys.fd_theta, pn)
-            P.p = pn
-            P.pb = pn[:, 0].copy()
-        # smoothing length
-        if num.smoothing == "monaghan":
-            Hs = np.maximum(P.H + dH, 1e-12)
-            P.hsm = np.clip(kmon * (P.M / Hs) ** (1.0 / num.dim), 0.5 * hsm0,
-                            num.hsm_max_factor * hsm0)
-        elif num.smoothing == "benz":
-            ratio = np.maximum(1.0 + dH / np.maximum(P.H, 1e-12), 1e-3)
-            P.hsm = np.clip(P.hsm * ratio ** (-1.0 / num.dim), 0.5 * hsm0, num.hsm_max_factor * hsm0)
-        P.x, P.v = xn, vn
-        # leaving the terrain
-        inside = terrain.inside(P.x)
-        gone = P.active & ~inside
-        if gone.any():
-            vol_out += float(P.M[gone].sum())
-            P.active = P.active & inside
-            P.v[gone] = 0.0
-        if erosion is not None:
-            erosion(P, e1, dt)
+            dt = max(observe.next_out - t, 1e-9)
+        xn, vn, dH = stepper.step(P, dt)
+        n_rhs += stepper.ns - 1
+        x0 = P.x  # the arrays swap: the stepper writes the next step over the old state
+        P.x, stepper.xn = xn, P.x
+        P.v, stepper.vn = vn, P.v
+        inc = Increment(x0=x0, dH=dH)
+        for sub in steps:
+            sub(P, rhs0, inc, dt)
         t += dt
         n_steps += 1
         now = time.perf_counter()
@@ -546,11 +232,13 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
             last_prog = now
             progress(t, {"steps": n_steps, "particles": int(P.active.sum()),
                          "steps_per_s": n_steps / max(now - wall0, 1e-9)})
-    return RunResult(P, t, n_steps, n_rhs, stopped_at, time.perf_counter() - wall0, vol_out,
-                     peak_ke, history)
+    out = next(s for s in steps if isinstance(s, LeaveDomain))
+    return RunResult(P, t, n_steps, n_rhs, t if reason in ("stopped", "at_rest") else None,
+                     time.perf_counter() - wall0, out.volume_out, observe.peak_ke, observe.history,
+                     stop_reason=reason, n_neighbour_builds=model.nl.n_builds)
 
 
-def _snapshot(P: Particles, e: _Eval, t: float, ke: float) -> dict:
+def _snapshot(P: Particles, e, t: float, ke: float) -> dict:
     act = P.active
     hn = np.where(act, e.hn, 0.0)
     rho_scale = np.where((hn > 0) & (e.gn > 0), e.gn * hn, 1.0)

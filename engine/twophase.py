@@ -39,13 +39,12 @@ from engine.kernels import W, dWdr, support
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard, scale,
-           start, index, xmin, ymin, size, ncx, ncy, reach,
-           H_own, Hsum_own, H_oth, v_oth, pb_oth, nbr, nnb):
+def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
+           H_own, Hsum_own, H_oth, v_oth, pb_oth, cnt, pj, pdx, pdy, pdw):
     """Own-phase (Shepard) depth, the other phase's depth, velocity and basal excess pore
-    pressure at every node; the own-phase neighbours j != i go to nbr[i, :nnb[i]]."""
+    pressure at every node, over node i and its Verlet list; the own-phase pairs inside the
+    support are kept for ``forces2`` at ``off[i] : off[i] + cnt[i]`` (as ``sph.depth``)."""
     sup = support(kernel_id)
-    cap = nbr.shape[1]
     for i in prange(nreal):
         H_own[i] = 0.0
         Hsum_own[i] = 0.0
@@ -53,49 +52,49 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
         v_oth[i, 0] = 0.0
         v_oth[i, 1] = 0.0
         pb_oth[i] = 0.0
-        nnb[i] = 0
+        cnt[i] = 0
         if not active[i]:
             continue
         xi = x[i, 0]
         yi = x[i, 1]
         hi = hsm[i]
         ph = phase[i]
-        cnt = 0
-        ix = int(math.floor((xi - xmin) / size))
-        iy = int(math.floor((yi - ymin) / size))
-        num = 0.0
-        den = 0.0
+        w0 = W(kernel_id, 0.0, hi, dim)
+        num = M[i] * w0
+        den = inv_prev[i] * w0
         on = 0.0
         ovx = 0.0
         ovy = 0.0
         opb = 0.0
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    dx = xi - x[j, 0]
-                    dy = yi - x[j, 1]
-                    r2 = dx * dx + dy * dy
-                    hij = 0.5 * (hi + hsm[j])
-                    rs = sup * hij
-                    if r2 >= rs * rs:
-                        continue
-                    w = W(kernel_id, math.sqrt(r2), hij, dim)
-                    mw = M[j] * w
-                    if phase[j] == ph:
-                        num += mw
-                        den += inv_prev[j] * w
-                        if j != i:
-                            if cnt < cap:
-                                nbr[i, cnt] = j
-                            cnt += 1
-                    else:
-                        on += mw
-                        ovx += mw * v[j, 0]
-                        ovy += mw * v[j, 1]
-                        opb += mw * pb[j]
-        nnb[i] = cnt
+        c = off[i]
+        for k in range(off[i], off[i + 1]):
+            j = nbr[k]
+            if not active[j]:
+                continue
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            r2 = dx * dx + dy * dy
+            hij = 0.5 * (hi + hsm[j])
+            rs = sup * hij
+            if r2 >= rs * rs:
+                continue
+            r = math.sqrt(r2)
+            w = W(kernel_id, r, hij, dim)
+            mw = M[j] * w
+            if phase[j] == ph:
+                num += mw
+                den += inv_prev[j] * w
+                pj[c] = j
+                pdx[c] = dx
+                pdy[c] = dy
+                pdw[c] = dWdr(kernel_id, r, hij, dim) / r if r > 0.0 else 0.0
+                c += 1
+            else:
+                on += mw
+                ovx += mw * v[j, 0]
+                ovy += mw * v[j, 1]
+                opb += mw * pb[j]
+        cnt[i] = c - off[i]
         Hsum_own[i] = num * scale
         H_own[i] = num / den if (shepard and den > 0.0) else num * scale
         H_oth[i] = on * scale
@@ -106,10 +105,10 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha, cwave,
-            nbr, nnb, acc, dHdt, vrel, gradn):
+def forces2(v, M, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, pdx, pdy, pdw,
+            acc, dHdt, vrel, gradn):
     """Own-phase symmetric pressure force with P/H^2 = Pd, viscosity, continuity, grad(n_a),
-    over the own-phase neighbour list of depth2."""
+    over the own-phase pairs kept by depth2."""
     for i in prange(nreal):
         acc[i, 0] = 0.0
         acc[i, 1] = 0.0
@@ -119,26 +118,23 @@ def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha
         gradn[i, 1] = 0.0
         if not active[i] or H[i] <= 0.0:
             continue
-        xi = x[i, 0]
-        yi = x[i, 1]
         ax = 0.0
         ay = 0.0
         dh = 0.0
         vr = 0.0
         gnx = 0.0
         gny = 0.0
-        for k in range(nnb[i]):
-            j = nbr[i, k]
+        for k in range(off[i], off[i] + cnt[i]):
+            j = pj[k]
             if H[j] <= 0.0:
                 continue
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            dx = pdx[k]
+            dy = pdy[k]
             r2 = dx * dx + dy * dy
             if r2 == 0.0:
                 continue
             hij = 0.5 * (hsm[i] + hsm[j])
-            r = math.sqrt(r2)
-            dw = dWdr(kernel_id, r, hij, dim) / r
+            dw = pdw[k]
             gx = dw * dx
             gy = dw * dy
             dvx = v[i, 0] - v[j, 0]
@@ -165,6 +161,46 @@ def forces2(x, v, M, H, hsm, Pd, na, phase, active, nreal, kernel_id, dim, alpha
         gradn[i, 1] = gny
 
 
+@njit(cache=True, fastmath=True)
+def fields2(H_own, H_oth, pb, pb_oth, phase, n, hmix, por, dp, buoy, na):
+    """Per node of the two-phase model: mixture depth h = h_s + h_w, porosity n = h_w / h,
+    the basal excess pore pressure dp_w seen by the node, the Archimedes buoyancy depth of a
+    solid node and the node's volume fraction n_a (n_w = n, n_s = 1 - n)."""
+    for i in range(n):
+        s = phase[i] == 0
+        hm = H_own[i] + H_oth[i]
+        hmix[i] = hm
+        Hw = H_oth[i] if s else H_own[i]
+        p = Hw / hm if hm > 0.0 else 0.0
+        por[i] = p
+        dp[i] = pb[i] if s else pb_oth[i]
+        # the water displaced by the submerged solid volume unloads the grain contacts, so
+        # they carry (rho_s - rho_w) g h_s as in a saturated one-phase mixture
+        buoy[i] = min(H_oth[i], H_own[i]) if s else 0.0
+        na[i] = 1.0 - p if s else p
+
+
+@njit(cache=True, fastmath=True)
+def pressure2(H_own, hmix, por, dp, phase, gp, rho_s, rho_w, n, Pd, cw, coef):
+    """P/H^2 of the own phase (thesis 3.4-3.5): ``1/2 g_p h / H_a -+ dp h n / (rho_a H_a^2)``,
+    the wave speed sqrt(g_p h), and the coefficient of grad(n_a) in the interface term."""
+    for i in range(n):
+        s = phase[i] == 0
+        rho_a = rho_s if s else rho_w
+        H = H_own[i]
+        Hs = H if H > 1e-12 else 1e-12
+        sign = -1.0 if s else 1.0
+        hm = hmix[i]
+        if H > 0.0:
+            Pd[i] = 0.5 * gp[i] * hm / Hs + sign * dp[i] * hm * por[i] / (rho_a * Hs * Hs)
+            coef[i] = (0.5 * rho_w * gp[i] * hm * hm + dp[i] * hm) / (rho_a * Hs)
+        else:
+            Pd[i] = 0.0
+            coef[i] = 0.0
+        c2 = gp[i] * hm
+        cw[i] = math.sqrt(c2) if c2 > 0.0 else 0.0
+
+
 @njit(cache=True, inline="always")
 def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale):
     dx = x[i, 0] - x[j, 0]
@@ -184,42 +220,34 @@ def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale):
 
 @njit(parallel=True, fastmath=False, cache=True)
 def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
-                start, index, xmin, ymin, size, ncx, ncy, reach, Ktot, nbr, kv, cnt):
-    """K_i = sum_j K_ij over the other phase's nodes j; the partners and their K_ij are kept in
-    nbr[i, :cnt[i]], kv[i, :cnt[i]] for the passes below (cnt may exceed the capacity: the
-    caller then enlarges the lists and calls again)."""
+                off, nbr, Ktot, pj, kv, cnt):
+    """K_i = sum_j K_ij over the other phase's nodes j of node i's Verlet list (ghosts
+    excluded); the partners and their K_ij are kept in pj, kv at off[i] : off[i] + cnt[i]."""
     sup = support(kernel_id)
-    cap = nbr.shape[1]
     for i in prange(nreal):
         Ktot[i] = 0.0
         cnt[i] = 0
         if not active[i]:
             continue
-        ix = int(math.floor((x[i, 0] - xmin) / size))
-        iy = int(math.floor((x[i, 1] - ymin) / size))
         s = 0.0
-        c = 0
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    if j >= nreal or phase[j] == phase[i] or not active[j]:
-                        continue
-                    K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
-                    if K <= 0.0:
-                        continue
-                    s += K
-                    if c < cap:
-                        nbr[i, c] = j
-                        kv[i, c] = K
-                    c += 1
+        c = off[i]
+        for k in range(off[i], off[i + 1]):
+            j = nbr[k]
+            if j >= nreal or phase[j] == phase[i] or not active[j]:
+                continue
+            K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
+            if K <= 0.0:
+                continue
+            s += K
+            pj[c] = j
+            kv[c] = K
+            c += 1
         Ktot[i] = s
-        cnt[i] = c
+        cnt[i] = c - off[i]
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_fractions(mass, active, nreal, Ktot, dt, nbr, kv, cnt, Ftot):
+def drag_fractions(mass, active, nreal, Ktot, dt, off, pj, kv, cnt, Ftot):
     """F_i = sum_j K_ij phi_ij / m_i: the fraction of the way node i moves toward its partners."""
     for i in prange(nreal):
         Ftot[i] = 0.0
@@ -227,27 +255,27 @@ def drag_fractions(mass, active, nreal, Ktot, dt, nbr, kv, cnt, Ftot):
             continue
         li = Ktot[i] / mass[i]
         s = 0.0
-        for k in range(cnt[i]):
-            j = nbr[i, k]
+        for k in range(off[i], off[i] + cnt[i]):
+            j = pj[k]
             if Ktot[j] <= 0.0:
                 continue
             lam = li + Ktot[j] / mass[j]
             z = lam * dt
             phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
-            s += kv[i, k] * phi
+            s += kv[k] * phi
         Ftot[i] = s / mass[i]
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_fmax(active, nreal, Ktot, Ftot, nbr, cnt, Fmax):
+def drag_fmax(active, nreal, Ktot, Ftot, off, pj, cnt, Fmax):
     """Fmax_i = max over partners j of F_i + F_j (the pair limiter of drag_exchange)."""
     for i in prange(nreal):
         Fmax[i] = 0.0
         if not active[i] or Ktot[i] <= 0.0:
             continue
         m = 0.0
-        for k in range(cnt[i]):
-            j = nbr[i, k]
+        for k in range(off[i], off[i] + cnt[i]):
+            j = pj[k]
             if Ktot[j] <= 0.0:
                 continue
             f = Ftot[i] + Ftot[j]
@@ -257,7 +285,7 @@ def drag_fmax(active, nreal, Ktot, Ftot, nbr, cnt, Fmax):
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_exchange(v, mass, active, nreal, Ktot, Ftot, Fmax, dt, nbr, kv, cnt, dv, impulse):
+def drag_exchange(v, mass, active, nreal, Ktot, Ftot, Fmax, dt, off, pj, kv, cnt, dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check)."""
     for i in prange(nreal):
         dv[i, 0] = 0.0
@@ -269,11 +297,11 @@ def drag_exchange(v, mass, active, nreal, Ktot, Ftot, Fmax, dt, nbr, kv, cnt, dv
         jx = 0.0
         jy = 0.0
         li = Ktot[i] / mass[i]
-        for k in range(cnt[i]):
-            j = nbr[i, k]
+        for k in range(off[i], off[i] + cnt[i]):
+            j = pj[k]
             if Ktot[j] <= 0.0:
                 continue
-            K = kv[i, k]
+            K = kv[k]
             lam = li + Ktot[j] / mass[j]
             z = lam * dt
             phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt

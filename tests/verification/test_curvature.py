@@ -13,8 +13,8 @@ import pytest
 
 from engine import api
 from engine.config import load_scenario
+from engine.rhs import Rhs, terrain_friction
 from engine.scene import build_scene
-from engine.solver import _Eval, terrain_friction
 
 G = 9.81
 
@@ -35,7 +35,7 @@ def _friction(kind, xs, V, curvature, R=50.0):
     cos = 1.0 / np.sqrt(1.0 + d[:, 1] ** 2)
     v = np.column_stack([V * cos, np.zeros(n)])  # plan velocity of bed speed V down the path
     H = np.full(n, 1.0)
-    e = _Eval(n)
+    e = Rhs(n, np.zeros((n, 2)), np.zeros(n), np.zeros(n), False)
     law_ids, params2, rho_f = phys.laws()
     terrain_friction(ter.derivs, ter.x0, ter.y0, ter.dx, ter.dy, x, v, H, np.zeros(n), np.ones(n, np.bool_),
                      G, curvature, law_ids, params2, rho_f, np.zeros(n, np.int8), np.zeros(n), 1000.0,

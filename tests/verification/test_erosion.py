@@ -90,7 +90,8 @@ def test_nothing_erodes_outside_the_zone_or_below_its_depth():
     depth = 0.05
     rows, ero, res, scene, z0 = _run(_scn({"law": "hungr", "E_s": 0.05}, zone=(80.0, 140.0), depth=depth, end=10.0))
     xs, _ = scene.terrain.cell_centres()
-    dz = z0[0] - scene.terrain.z[0]
+    dz = z0[0] - ero.terrain.z[0]  # the bed the flow ran on (the scene's DTM stays as it was)
+    assert np.all(scene.terrain.z == z0)
     cos = math.cos(math.radians(30.0))
     outside = (xs < 79.5) | (xs > 140.5)
     assert np.all(dz[outside] == 0.0)

@@ -20,11 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine import api, solver, twophase_solver
+from engine import api
 from engine.config import load_scenario
 from engine.errors import ScenarioError
 from engine.interaction import drag_coeff
+from engine.rhs import model_for
 from engine.scene import build_scene
+from engine.substeps import Drag
 
 ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
@@ -52,15 +54,24 @@ def _layer(V_T: float, length: float = 60.0, spacing: float = 0.25, thickness: f
 
 
 def _state(d: dict):
-    """(scene, phys, num, P, e) after api.prepare and one solver.evaluate (as in simulate)."""
+    """(scene, phys, num, P, e) after api.prepare and one evaluation of the model (as the
+    time loop's stage 1); ``e`` carries the stage's fields and the drag sub-step."""
     scn = load_scenario(d)
     scene = build_scene(scn, None)
     phys, num, P, choice = api.prepare(scn, scene)
     assert choice["phases"] == 2 and P.phase is not None
-    _, _, _, H, e = solver.evaluate(P, P.x, P.v, P.H, scene.terrain, scene.walls, phys, num, P.pb)
-    P.H = H
-    P.Hsum = P.Hsum_new
-    return scene, phys, num, P, e
+    model = model_for(P, scene.terrain, scene.walls, phys, num)
+    model.prepare(P, 1)
+    rhs = model.evaluate(P, P.x, P.v, model.stages[0])
+    model.accept(P, rhs)
+    rhs.drag = Drag(model, phys, num)
+    return scene, phys, num, P, rhs
+
+
+def _drag(P, e, dt):
+    """One drag sub-step of the time loop over dt (returns the net impulse, round-off)."""
+    e.drag(P, e, None, dt)
+    return e.drag.last_impulse
 
 
 def _momentum(P, phys) -> np.ndarray:
@@ -109,7 +120,7 @@ def test_drag_step_conserves_momentum(V_T, dt):
     v_before = P.v.copy()
     p0 = _momentum(P, phys)
     scale = float(np.abs(p0).sum())
-    twophase_solver.drag_step(P, e, phys, num, dt)
+    _drag(P, e, dt)
     p1 = _momentum(P, phys)
     assert np.all(np.isfinite(P.v))
     err = float(np.abs(p1.sum(axis=0) - p0.sum(axis=0)).max()) / scale
@@ -127,7 +138,7 @@ def _relax(V_T: float, dt: float, nsteps: int, u0: float = 1.0):
     scale = float(np.abs(_momentum(P, phys)).sum())
     ws, perr = [], []
     for _ in range(nsteps):
-        twophase_solver.drag_step(P, e, phys, num, dt)
+        _drag(P, e, dt)
         ws.append(P.v[Ns:, 0] - P.v[:Ns, 0])  # co-located fluid - solid nodes
         perr.append(float(np.abs(_momentum(P, phys).sum(axis=0) - p0).max()) / scale)
     return scene, phys, P, np.array(ws), np.array(perr)

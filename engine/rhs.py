@@ -1,0 +1,388 @@
+"""One right-hand side (thesis 4.8): ghosts, neighbour list, gather passes, terrain and
+friction, combine; one model object per kind (``Mixture``, ``TwoPhase``).
+
+Plan coordinates ``x = (x1, x2)`` with the terrain ``Z(x)``; the state of node i is its
+plan position, plan velocity ``v`` (the bed-parallel velocity is ``V = (v, v.gradZ)``),
+volume ``M``, vertical depth ``H`` and basal excess pore pressure. The particle is
+constrained to the surface; with ``G = grad Z`` its plan acceleration is
+
+    a = (I - G G^T / (1 + |G|^2)) [ -(g + v^T Hess(Z) v) G  + F_pressure ]   - f V/|V| (plan part)
+
+so a mass on a plane of slope theta accelerates along the bed at ``g sin(theta)``, the
+bed carries the normal acceleration ``g_n = (g + v^T Hess v) cos(theta)`` (gravity plus
+the centripetal term of a curved path, thesis 2.3.6), and the depth-integrated pressure
+is ``P = 1/2 g_p H^2`` with ``g_p = g_n cos(theta)`` (the along-bed pressure gradient
+``-g cos(theta) dh/ds`` in normal depth ``h = H cos(theta)``). Friction ``f = tau_B/(rho h)``
+acts against V and is applied by the integrator's projection (never reverses a node).
+
+A model is prepared once for a particle set (``prepare``: its ``Scratch`` arrays, one
+``Rhs`` per Runge-Kutta stage, its Verlet list and its lagged Shepard weights); an evaluation
+allocates nothing: it checks the neighbour list (rebuilt only when a pair could be missed),
+mirrors the wall ghosts, runs the gather passes of ``engine/sph.py`` (one phase) or
+``engine/twophase.py`` (two phases) and writes into the ``Rhs`` it is given.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from engine import sph, twophase
+from engine.kernels import SUPPORT
+from engine.neighbours import VerletList, mirror_ghosts
+from engine.rheology import basal_tau
+from engine.terrain import sample_point
+
+
+# --------------------------------------------------------------------------- kernels
+@njit(parallel=True, fastmath=True, cache=True)
+def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
+                     law_ids, params, rho_f, phase, buoy_H, rho_w, drained_grid,
+                     gp, fg, f, hn, cos_t, speed, grad, gn, drained):
+    """Per node: terrain slope and curvature, normal gravity, gravity force, friction.
+
+    The basal law of node i is ``law_ids[phase[i]]`` with ``params[phase[i]]``; the friction
+    deceleration is ``tau / (rho_f[phase] h)``. ``buoy_H`` is the (vertical) depth of pore
+    water whose hydrostatic pressure unloads the grain contacts (two-phase solid nodes;
+    zero otherwise): the law sees ``p_b + rho_w g_n buoy_H cos``.
+    """
+    n = x.shape[0]
+    ny = derivs.shape[1]
+    nx = derivs.shape[2]
+    for i in prange(n):
+        tmp = np.empty(6)
+        if not active[i]:
+            gp[i] = 0.0
+            fg[i, 0] = 0.0
+            fg[i, 1] = 0.0
+            f[i] = 0.0
+            hn[i] = 0.0
+            cos_t[i] = 1.0
+            speed[i] = 0.0
+            grad[i, 0] = 0.0
+            grad[i, 1] = 0.0
+            gn[i] = g
+            drained[i] = False
+            continue
+        px = x[i, 0]
+        py = x[i, 1]
+        sample_point(derivs, x0, y0, dx, dy, px, py, tmp)
+        fx = (px - x0) / dx
+        fy = (py - y0) / dy if ny > 1 else 0.0
+        zx = tmp[1]
+        zy = tmp[2]
+        g2 = zx * zx + zy * zy
+        c = 1.0 / math.sqrt(1.0 + g2)
+        vx = v[i, 0]
+        vy = v[i, 1]
+        q = 0.0
+        if curvature:
+            q = vx * vx * tmp[3] + 2.0 * vx * vy * tmp[4] + vy * vy * tmp[5]
+        lam = (g + q) * c  # normal acceleration on the bed
+        if lam < 0.0:
+            lam = 0.0
+        gn[i] = lam
+        gp[i] = lam * c
+        fg[i, 0] = -(g + q) * zx
+        fg[i, 1] = -(g + q) * zy
+        h = H[i] * c
+        hn[i] = h
+        cos_t[i] = c
+        vz = vx * zx + vy * zy
+        s = math.sqrt(vx * vx + vy * vy + vz * vz)
+        speed[i] = s
+        grad[i, 0] = zx
+        grad[i, 1] = zy
+        # permeable zone: nearest cell of the drained raster
+        jx = int(math.floor(fx + 0.5))
+        jy = int(math.floor(fy + 0.5)) if ny > 1 else 0
+        dr = False
+        if drained_grid.shape[0] > 1 or drained_grid.shape[1] > 1:
+            if 0 <= jx < nx and 0 <= jy < ny:
+                dr = drained_grid[jy, jx] != 0
+        drained[i] = dr
+        if h > 1e-9:
+            ph = phase[i]
+            pbe = pb[i] + rho_w * lam * buoy_H[i] * c
+            tau = basal_tau(law_ids[ph], h, s, pbe, lam / g, params[ph])
+            f[i] = tau / (rho_f[ph] * h)
+        else:
+            f[i] = 0.0
+
+
+@njit(cache=True, fastmath=True)
+def combine(acc_p, fg, grad, active, dim, out):
+    """a = (I - G G^T/(1+|G|^2)) (F_pressure + F_gravity); in 1D the cross-slope part is 0."""
+    for i in range(acc_p.shape[0]):
+        if not active[i]:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            continue
+        gx = acc_p[i, 0] + fg[i, 0]
+        gy = acc_p[i, 1] + fg[i, 1]
+        zx = grad[i, 0]
+        zy = grad[i, 1]
+        k = (zx * gx + zy * gy) / (1.0 + zx * zx + zy * zy)
+        out[i, 0] = gx - k * zx
+        out[i, 1] = 0.0 if dim == 1 else gy - k * zy
+
+
+@njit(cache=True)
+def fill_real(v, M, hsm, Hsum_lag, active, n, V, MM, HS, INV, ACT):
+    """The real nodes' part of the ghost-extended arrays, with the Shepard weights
+    inv_j = M_j / H_j of the lagged plain summation (0 where it is 0)."""
+    for i in range(n):
+        V[i, 0] = v[i, 0]
+        V[i, 1] = v[i, 1]
+        MM[i] = M[i]
+        HS[i] = hsm[i]
+        ACT[i] = active[i]
+        INV[i] = M[i] / Hsum_lag[i] if Hsum_lag[i] > 0.0 else 0.0
+
+
+@njit(cache=True)
+def copy_ghosts_many(src, n, arrays):
+    """a[n + g] = a[src[g]] for every array a of the tuple (float64 arrays)."""
+    for k in range(len(arrays)):
+        a = arrays[k]
+        for g in range(src.shape[0]):
+            a[n + g] = a[src[g]]
+
+
+@njit(cache=True)
+def copy_ghosts(src, n, a):
+    """a[n + g] = a[src[g]] (a ghost carries its node's value)."""
+    for g in range(src.shape[0]):
+        a[n + g] = a[src[g]]
+
+
+@njit(cache=True, fastmath=True)
+def wave_speed(gp, H, n, src, GP, CW):
+    """GP, CW over real nodes and ghosts: g_p and sqrt(g_p H) (a ghost takes its node's g_p)."""
+    for i in range(n):
+        g = gp[i] if gp[i] > 0.0 else 0.0
+        h = H[i] if H[i] > 0.0 else 0.0
+        GP[i] = gp[i]
+        CW[i] = math.sqrt(g * h)
+    for k in range(src.shape[0]):
+        i = src[k]
+        g = gp[i] if gp[i] > 0.0 else 0.0
+        h = H[n + k] if H[n + k] > 0.0 else 0.0
+        GP[n + k] = gp[i]
+        CW[n + k] = math.sqrt(g * h)
+
+
+# --------------------------------------------------------------------------- work arrays
+class Rhs:
+    """The outputs of one evaluation (one per Runge-Kutta stage; stage 1's are also read by
+    the time step, the observer and the sub-steps)."""
+
+    def __init__(self, n: int, a: np.ndarray, f: np.ndarray, dHdt: np.ndarray, two_phase: bool):
+        self.a, self.f, self.dHdt = a, f, dHdt  # views into the integrator's stacked stages
+        self.H = np.zeros(n)  # own-phase (Shepard) vertical depth
+        self.Hsum = np.zeros(n)  # plain-summation depth (the next Shepard weights)
+        self.gp = np.zeros(n)
+        self.fg = np.zeros((n, 2))
+        self.hn = np.zeros(n)  # normal depth h = H cos(theta)
+        self.cos = np.ones(n)
+        self.speed = np.zeros(n)
+        self.grad = np.zeros((n, 2))
+        self.gn = np.zeros(n)
+        self.drained = np.zeros(n, np.bool_)
+        self.accp = np.zeros((n, 2))
+        self.vrel = np.zeros(n)
+        self.hmix = self.H  # the mixture's depth (two phases: h_s + h_w at every node)
+        self.por = None
+        if two_phase:
+            self.hmix = np.zeros(n)
+            self.por = np.zeros(n)
+            self.H_oth = np.zeros(n)
+            self.v_oth = np.zeros((n, 2))
+            self.pb_oth = np.zeros(n)
+            self.dp = np.zeros(n)
+            self.pbs = np.zeros(n)  # dp_w at solid nodes, 0 at fluid nodes
+            self.buoy = np.zeros(n)
+            self.na = np.zeros(n)
+            self.Pd = np.zeros(n)
+            self.cw = np.zeros(n)
+            self.coef = np.zeros(n)
+            self.gradn = np.zeros((n, 2))
+
+
+class Scratch:
+    """Arrays one evaluation uses and forgets: ghost-extended node arrays (grown when the
+    number of ghosts grows), the kept pairs of the depth pass."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.cap = -1
+        self.cnt = np.zeros(n, np.int64)
+        self.pcap = -1
+        self.zeros = np.zeros(n)
+        self.size_for(0)
+        self.pairs_for(0)
+
+    def size_for(self, ng: int):
+        m = self.n + ng
+        if m <= self.cap:
+            return
+        m = self.n + max(ng + ng // 4, 16) if ng else self.n
+        self.cap = m
+        self.V = np.zeros((m, 2))
+        self.M = np.zeros(m)
+        self.HS = np.ones(m)
+        self.INV = np.zeros(m)
+        self.ACT = np.zeros(m, np.bool_)
+        self.Hall = np.zeros(m)
+        self.GP = np.zeros(m)
+        self.CW = np.zeros(m)
+        self.PH = np.zeros(m, np.int8)
+        self.PB = np.zeros(m)
+        self.PD = np.zeros(m)
+        self.NA = np.zeros(m)
+
+    def pairs_for(self, npairs: int):
+        if npairs <= self.pcap:
+            return
+        m = int(npairs * 1.25) + 16
+        self.pcap = m
+        self.pj = np.zeros(m, np.int32)
+        self.pdx = np.zeros(m)
+        self.pdy = np.zeros(m)
+        self.pdw = np.zeros(m)
+
+
+# --------------------------------------------------------------------------- models
+class Mixture:
+    """One phase: the mixture (or dry material) as one SPH node set."""
+
+    two_phase = False
+
+    def __init__(self, terrain, walls: np.ndarray, phys, num, skin: float = 0.2):
+        self.terrain = terrain
+        self.walls = np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, 4)
+        self.phys = phys
+        self.num = num
+        self.sup = SUPPORT[num.kernel_id]
+        self.skin_factor = skin
+        self.drained = phys.drained if phys.drained is not None else np.zeros((1, 1), np.int8)
+
+    def prepare(self, P, n_stages: int):
+        """Allocate everything an evaluation needs for P (once per run)."""
+        n = P.n
+        self.n = n
+        self.A = np.zeros((n_stages, n, 2))
+        self.F = np.zeros((n_stages, n))
+        self.D = np.zeros((n_stages, n))
+        self.stages = [Rhs(n, self.A[k], self.F[k], self.D[k], self.two_phase) for k in range(n_stages)]
+        self.scratch = Scratch(n)
+        self.nl = VerletList(self.sup, self.skin_factor, self.walls)
+        self.Hsum_lag = P.H.copy()  # the first evaluation weighs with the release depth
+        self.law_ids, self.params2, self.rho_f = self.phys.laws()
+        self.phase = P.phase_or_zeros()
+
+    def accept(self, P, rhs: Rhs):
+        """Stage 1 of a step becomes the state: its depth, and its plain summation as the
+        Shepard weights of the next evaluations (one pass, lagged)."""
+        P.H[:] = rhs.H
+        self.Hsum_lag[:] = rhs.Hsum
+
+    def _neighbours(self, P, x, v):
+        s = self.scratch
+        nl = self.nl
+        nl.ensure(x, v, P.hsm, P.active)
+        s.size_for(nl.ng)
+        s.pairs_for(nl.n_pairs)
+        n = P.n
+        fill_real(v, P.M, P.hsm, self.Hsum_lag, P.active, n, s.V, s.M, s.HS, s.INV, s.ACT)
+        if nl.ng:
+            # ghost positions and velocities mirrored at this stage's positions
+            X = nl.X
+            X[:n] = x
+            mirror_ghosts(x, v, P.hsm, n, nl.src, nl.wid, self.walls, self.sup, X, s.V, s.ACT)
+            copy_ghosts_many(nl.src, n, (s.M, s.HS, s.INV))
+            return X
+        return x
+
+    def evaluate(self, P, x, v, out: Rhs):
+        num, phys, ter = self.num, self.phys, self.terrain
+        s = self.scratch
+        nl = self.nl
+        n = P.n
+        X = self._neighbours(P, x, v)
+        sph.depth(X, s.M, s.INV, s.HS, s.ACT, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
+                  nl.off, nl.nbr, out.H, out.Hsum, s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
+        terrain_friction(ter.derivs, ter.x0, ter.y0, ter.dx, ter.dy, x, v, out.H, P.pb, P.active,
+                         phys.g, phys.curvature, self.law_ids, self.params2, self.rho_f, self.phase,
+                         s.zeros, phys.rho_w, self.drained,
+                         out.gp, out.fg, out.f, out.hn, out.cos, out.speed, out.grad, out.gn, out.drained)
+        s.Hall[:n] = out.H
+        copy_ghosts(nl.src, n, s.Hall)
+        wave_speed(out.gp, s.Hall, n, nl.src, s.GP, s.CW)
+        sph.pressure_forces(s.V, s.M, s.Hall, s.HS, s.GP, s.CW, s.ACT, n, num.alpha, nl.off, s.cnt,
+                            s.pj, s.pdx, s.pdy, s.pdw, out.accp, out.dHdt, out.vrel)
+        combine(out.accp, out.fg, out.grad, P.active, num.dim, out.a)
+        return out
+
+
+class TwoPhase(Mixture):
+    """Solid and fluid SPH node sets in one array (``P.phase`` 0 / 1; engine/twophase.py)."""
+
+    two_phase = True
+
+    def prepare(self, P, n_stages: int):
+        super().prepare(P, n_stages)
+        self.phase = P.phase
+        self.solid = (P.phase == 0).astype(np.float64)
+
+    def evaluate(self, P, x, v, out: Rhs):
+        num, phys, ter = self.num, self.phys, self.terrain
+        s = self.scratch
+        nl = self.nl
+        n = P.n
+        X = self._neighbours(P, x, v)
+        s.PH[:n] = P.phase
+        s.PB[:n] = P.pb
+        if nl.ng:
+            copy_ghosts(nl.src, n, s.PB)
+            copy_ghosts(nl.src, n, s.PH)
+        twophase.depth2(X, s.V, s.M, s.INV, s.HS, s.PH, s.PB, s.ACT, n, num.kernel_id, num.dim, num.shepard,
+                        num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pb_oth,
+                        s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
+        twophase.fields2(out.H, out.H_oth, P.pb, out.pb_oth, P.phase, n, out.hmix, out.por, out.dp,
+                         out.buoy, out.na)
+        # the grain contacts of a solid node see its pore pressure; a fluid node none
+        np.multiply(out.dp, self.solid, out=out.pbs)
+        terrain_friction(ter.derivs, ter.x0, ter.y0, ter.dx, ter.dy, x, v, out.H, out.pbs, P.active,
+                         phys.g, phys.curvature, self.law_ids, self.params2, self.rho_f, P.phase,
+                         out.buoy, phys.rho_w, self.drained,
+                         out.gp, out.fg, out.f, out.hn, out.cos, out.speed, out.grad, out.gn, out.drained)
+        twophase.pressure2(out.H, out.hmix, out.por, out.dp, P.phase, out.gp, phys.rho_s, phys.rho_w, n,
+                           out.Pd, out.cw, out.coef)
+        s.Hall[:n] = out.H
+        s.PD[:n] = out.Pd
+        s.NA[:n] = out.na
+        s.CW[:n] = out.cw
+        if nl.ng:
+            copy_ghosts_many(nl.src, n, (s.Hall, s.PD, s.NA, s.CW))
+        twophase.forces2(s.V, s.M, s.Hall, s.HS, s.PD, s.NA, s.ACT, n, num.alpha, s.CW, nl.off, s.cnt,
+                         s.pj, s.pdx, s.pdy, s.pdw, out.accp, out.dHdt, out.vrel, out.gradn)
+        add_interface(out.accp, out.coef, out.gradn)
+        combine(out.accp, out.fg, out.grad, P.active, num.dim, out.a)
+        return out
+
+
+@njit(cache=True, fastmath=True)
+def add_interface(accp, coef, gradn):
+    """The interface term (1/2 rho_w g_p h^2 + dp_w h) grad(n_a) / (rho_a h_a)."""
+    for i in range(accp.shape[0]):
+        accp[i, 0] += coef[i] * gradn[i, 0]
+        accp[i, 1] += coef[i] * gradn[i, 1]
+
+
+def model_for(P, terrain, walls, phys, num):
+    """The model object of a particle set: ``TwoPhase`` where nodes carry a phase."""
+    cls = TwoPhase if P.phase is not None else Mixture
+    return cls(terrain, walls, phys, num, skin=getattr(num, "neighbour_skin", 0.2))

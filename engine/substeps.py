@@ -1,0 +1,237 @@
+"""What happens to the state after the Runge-Kutta step, in order: walls, interaction drag,
+pore pressure, smoothing length, leaving the terrain, entrainment.
+
+Each sub-step is ``step(P, rhs0, inc, dt)``: ``P`` already holds the new positions and
+velocities, ``rhs0`` is stage 1 of the step (the state at its start), ``inc`` the
+step's increment (``x0`` the positions at the start, ``dH`` the depth change). ``pipeline``
+chooses the ones a scene needs once, before the time loop, so a run does only what its
+model requires (as a solver table picks its source step once).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from engine import fd_column, sph, twophase
+
+
+@dataclass
+class Increment:
+    x0: np.ndarray  # (N, 2) positions at the start of the step
+    dH: np.ndarray  # (N,) vertical depth change over the step (continuity)
+
+
+@njit(cache=True)
+def cosine_update(pb, hn, dH, cos_t, gp, c_v, rho_prime, rho_w, drained, dt, phase_mask, out):
+    """Quarter-cosine pore pressure (eq. 4.63), integrated exactly over dt:
+    d(dp_b)/dt = rho' g_p dH/dt - beta dp_b,  beta = pi^2 c_v / (4 h^2); 0 where
+    ``phase_mask`` is 0 (fluid nodes of a two-phase run)."""
+    for i in range(pb.shape[0]):
+        h = hn[i]
+        if h <= 1e-9 or phase_mask[i] == 0:
+            out[i] = 0.0
+            continue
+        if drained[i]:
+            # a permeable base drains the whole column in this model (thesis 5.2)
+            out[i] = -rho_w * gp[i] / cos_t[i] * h if cos_t[i] > 0 else 0.0
+            continue
+        src = rho_prime * gp[i] * dH[i]
+        beta = math.pi * math.pi * c_v / (4.0 * h * h)
+        z = beta * dt
+        if z < 1e-12:
+            out[i] = pb[i] + src
+        else:
+            e = math.exp(-z)
+            out[i] = pb[i] * e + src * (1.0 - e) / z
+
+
+class Walls:
+    """Nodes that crossed a wall within the step are put back (no flow through walls)."""
+
+    def __init__(self, walls):
+        self.walls = walls
+
+    def __call__(self, P, rhs0, inc, dt):
+        sph.enforce_walls(inc.x0, P.x, P.v, P.active, self.walls)
+
+
+class Drag:
+    """Interaction drag between the phases, exact over dt, pairwise and conservative
+    (engine/twophase.py), at the step's new positions; ``last_impulse`` is the net momentum
+    exchanged (round-off) for diagnostics."""
+
+    def __init__(self, model, phys, num):
+        self.model = model
+        self.phys = phys
+        self.num = num
+        n = model.n
+        self.rho_a = np.where(model.phase == 0, phys.rho_s, phys.rho_w)
+        self.Kt = np.zeros(n)
+        self.cnt = np.zeros(n, np.int64)
+        self.Ft = np.zeros(n)
+        self.Fm = np.zeros(n)
+        self.dv = np.zeros((n, 2))
+        self.imp = np.zeros((n, 2))
+        self.cap = -1
+        self.last_impulse = 0.0
+
+    def __call__(self, P, rhs0, inc, dt):
+        m, phys, num = self.model, self.phys, self.num
+        nl = m.nl
+        nl.ensure(P.x, P.v, P.hsm, P.active)
+        if nl.n_pairs > self.cap:
+            self.cap = int(nl.n_pairs * 1.25) + 16
+            self.pj = np.zeros(self.cap, np.int32)
+            self.kv = np.zeros(self.cap)
+        n = P.n
+        A = np.where(P.H > 0, P.M / np.maximum(P.H, 1e-300), 0.0)  # plan area of a node
+        mass = self.rho_a * P.M
+        twophase.drag_totals(P.x, A, rhs0.hmix, rhs0.por, P.hsm, P.phase, P.active, n, num.kernel_id,
+                             num.dim, phys.drag_law, phys.drag_params, num.kernel_scale, nl.off, nl.nbr,
+                             self.Kt, self.pj, self.kv, self.cnt)
+        twophase.drag_fractions(mass, P.active, n, self.Kt, dt, nl.off, self.pj, self.kv, self.cnt, self.Ft)
+        twophase.drag_fmax(P.active, n, self.Kt, self.Ft, nl.off, self.pj, self.cnt, self.Fm)
+        twophase.drag_exchange(P.v, mass, P.active, n, self.Kt, self.Ft, self.Fm, dt, nl.off, self.pj,
+                               self.kv, self.cnt, self.dv, self.imp)
+        P.v += self.dv
+        if num.dim == 1:
+            P.v[:, 1] = 0.0
+        self.last_impulse = float(np.abs(self.imp.sum(axis=0)).max())
+
+
+class CosinePore:
+    """Quarter-cosine basal excess pore pressure (eq. 4.63). One phase: the node's own depth
+    change; two phases: the mixture depth at the solid nodes, lagged by one step."""
+
+    def __init__(self, phys, P, two_phase: bool):
+        self.phys = phys
+        self.two = two_phase
+        self.mask = (P.phase == 0).astype(np.int8) if two_phase else np.ones(P.n, np.int8)
+        self.out = np.zeros(P.n)
+        self.hmix_prev = None
+
+    def __call__(self, P, rhs0, inc, dt):
+        ph = self.phys
+        if self.two:
+            hn = rhs0.hmix * rhs0.cos
+            dHm = rhs0.hmix - self.hmix_prev if self.hmix_prev is not None else np.zeros(P.n)
+            self.hmix_prev = rhs0.hmix.copy()
+        else:
+            hn, dHm = rhs0.hn, inc.dH
+        cosine_update(P.pb, hn, dHm, rhs0.cos, rhs0.gp, ph.c_v, ph.rho_b, ph.rho_w, rhs0.drained, dt,
+                      self.mask, self.out)
+        P.pb, self.out = self.out, P.pb
+
+
+class FdPore:
+    """SPH-FD: a 1D finite-difference column of excess pore pressure per node (eq. 4.53),
+    its base feeding the basal laws. Two phases: on the solid nodes, over the mixture depth
+    (lagged by one step) and with the porosity change."""
+
+    def __init__(self, phys, P, two_phase: bool):
+        self.phys = phys
+        self.two = two_phase
+        n = P.n
+        if P.p is None:
+            P.p = np.zeros((n, phys.nz))
+            fd_column.init_profile(P.pb, phys.nz, P.p)
+        self.out = np.empty_like(P.p)
+        self.cv = np.full(n, phys.c_v)
+        self.Em = np.full(n, phys.E_m)
+        self.zeros = np.zeros(n)
+        self.fluid = (P.phase != 0) if two_phase else None
+        self.hmix_prev = None
+        self.por_prev = None
+
+    def __call__(self, P, rhs0, inc, dt):
+        ph = self.phys
+        if self.two:
+            hmix = rhs0.hmix * rhs0.cos
+            dHm = rhs0.hmix - self.hmix_prev if self.hmix_prev is not None else np.zeros(P.n)
+            self.hmix_prev = rhs0.hmix.copy()
+            por_prev = self.por_prev if self.por_prev is not None else rhs0.por
+            self.por_prev = rhs0.por.copy()
+            h_old = np.maximum(hmix - dHm * rhs0.cos, 0.0)
+            fd_column.fd_step(P.p, h_old, hmix, np.clip(por_prev, 0, 0.999), np.clip(rhs0.por, 0, 0.999),
+                              self.cv, self.Em, ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
+                              ph.fd_scheme, ph.fd_theta, self.out)
+            self.out[self.fluid] = 0.0
+        else:
+            h_new = np.maximum(rhs0.hn + inc.dH * rhs0.cos, 0.0)
+            fd_column.fd_step(P.p, rhs0.hn, h_new, self.zeros, self.zeros, self.cv, self.Em,
+                              ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
+                              ph.fd_scheme, ph.fd_theta, self.out)
+        P.p, self.out = self.out, P.p
+        P.pb = P.p[:, 0].copy()
+
+
+class Smoothing:
+    """Variable smoothing length with the depth: Monaghan (eq. 4.77) or Benz (eq. 4.78-4.79),
+    kept within [0.5, hsm_max_factor] of its initial value."""
+
+    def __init__(self, num, P):
+        self.kind = num.smoothing
+        self.dim = num.dim
+        self.hsm0 = P.hsm.copy()
+        self.kmon = self.hsm0 / np.maximum(P.M / np.maximum(P.H, 1e-12), 1e-300) ** (1.0 / num.dim)
+        self.lo = 0.5 * self.hsm0
+        self.hi = num.hsm_max_factor * self.hsm0
+
+    def __call__(self, P, rhs0, inc, dt):
+        if self.kind == "monaghan":
+            Hs = np.maximum(P.H + inc.dH, 1e-12)
+            P.hsm = np.clip(self.kmon * (P.M / Hs) ** (1.0 / self.dim), self.lo, self.hi)
+        else:
+            ratio = np.maximum(1.0 + inc.dH / np.maximum(P.H, 1e-12), 1e-3)
+            P.hsm = np.clip(P.hsm * ratio ** (-1.0 / self.dim), self.lo, self.hi)
+
+
+class LeaveDomain:
+    """Nodes that leave the terrain (or reach its nodata) become inactive; their volume is
+    counted in ``volume_out``."""
+
+    def __init__(self, terrain):
+        self.terrain = terrain
+        self.volume_out = 0.0
+
+    def __call__(self, P, rhs0, inc, dt):
+        inside = self.terrain.inside(P.x)
+        gone = P.active & ~inside
+        if gone.any():
+            self.volume_out += float(P.M[gone].sum())
+            P.active = P.active & inside
+            P.v[gone] = 0.0
+
+
+class EntrainmentStep:
+    """Bed entrainment with terrain update (engine/erosion.py)."""
+
+    def __init__(self, entrainment):
+        self.entrainment = entrainment
+
+    def __call__(self, P, rhs0, inc, dt):
+        self.entrainment(P, rhs0, dt)
+
+
+def pipeline(model, P, phys, num, terrain, walls, entrainment=None) -> list:
+    """The sub-steps a scene needs, in their order."""
+    steps = []
+    if walls.shape[0]:
+        steps.append(Walls(walls))
+    if model.two_phase and phys.drag_law >= 0:
+        steps.append(Drag(model, phys, num))
+    if phys.pore_model == "cosine":
+        steps.append(CosinePore(phys, P, model.two_phase))
+    elif phys.pore_model == "fd":
+        steps.append(FdPore(phys, P, model.two_phase))
+    if num.smoothing in ("monaghan", "benz"):
+        steps.append(Smoothing(num, P))
+    steps.append(LeaveDomain(terrain))
+    if entrainment is not None:
+        steps.append(EntrainmentStep(entrainment))
+    return steps
+
