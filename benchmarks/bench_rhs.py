@@ -8,6 +8,8 @@ Shepard depth, terrain + friction, pressure forces) and thread count, reports
   * rhs_particle_evals_per_s = N * evaluations / s with the Verlet list kept (warm),
   * rhs_particle_evals_per_s_rebuilding = the same with the list rebuilt every evaluation,
   * heun_step_particle_evals_per_s = a Heun step (one rebuild for its two evaluations),
+  * rhs_particle_evals_per_s_shuffled = kept list, the nodes in a random memory order
+                               (the order that sorting by cell at each rebuild undoes),
   * neighbour_list_build_s   = one rebuild of the Verlet list (cell list + count + fill),
   * peak_rss_mb              = peak resident memory of the process so far,
   * cold_first_call_s        = first evaluation in a fresh process with an empty Numba
@@ -107,11 +109,23 @@ def measure(n: int, threads: int, reps: int) -> dict:
     for _ in range(reps):
         nl.rebuild(P.x, P.v, P.hsm, P.active)
     dtn = (time.perf_counter() - t0) / reps
+    # the same nodes in a random order (what sorting by cell at each rebuild undoes)
+    q = np.random.default_rng(1).permutation(P.n)
+    for name in P.FIELDS:
+        if getattr(P, name) is not None:
+            setattr(P, name, np.ascontiguousarray(getattr(P, name)[q]))
+    ms = _model(scene, phys, num, P)
+    ms.evaluate(P, P.x, P.v, ms.stages[0])
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        ms.evaluate(P, P.x, P.v, ms.stages[0])
+    dts = (time.perf_counter() - t0) / reps
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return {"n_particles": int(P.n), "threads": threads, "rhs_s": dt, "rhs_rebuild_s": dtb,
             "rhs_particle_evals_per_s": P.n / dt,
             "rhs_particle_evals_per_s_per_thread": P.n / dt / threads,
             "rhs_particle_evals_per_s_rebuilding": P.n / dtb,
+            "rhs_particle_evals_per_s_shuffled": P.n / dts,
             "heun_step_particle_evals_per_s": 2 * P.n / (dt + dtb),
             "mean_neighbours": in_support, "mean_listed": listed,
             "neighbour_list_build_s": dtn, "neighbour_pairs_listed_per_s": listed * P.n / dtn,

@@ -283,6 +283,15 @@ class Mixture:
         self.law_ids, self.params2, self.rho_f = self.phys.laws()
         self.phase = P.phase_or_zeros()
 
+    def reorder(self, perm: np.ndarray):
+        """The nodes were reordered (``Particles.reorder``): the lagged weights follow and the
+        neighbour list is rebuilt at the next evaluation."""
+        self.Hsum_lag = np.ascontiguousarray(self.Hsum_lag[perm])
+        self.phase = np.ascontiguousarray(self.phase[perm])
+        if hasattr(self, "solid"):
+            self.solid = np.ascontiguousarray(self.solid[perm])
+        self.nl.n = -1
+
     def accept(self, P, rhs: Rhs):
         """Stage 1 of a step becomes the state: its depth, and its plain summation as the
         Shepard weights of the next evaluations (one pass, lagged)."""

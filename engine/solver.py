@@ -90,10 +90,28 @@ class Particles:
     active: np.ndarray  # (N,) bool: False once a node leaves the terrain
     p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
     phase: np.ndarray | None = None  # (N,) int8: 0 solid / mixture, 1 fluid (two-phase runs)
+    order: np.ndarray | None = None  # (N,) the original index of each node, once sorted
+
+    FIELDS = ("x", "v", "M", "H", "hsm", "pb", "active", "p", "phase", "order")
 
     @property
     def n(self):
         return self.x.shape[0]
+
+    def reorder(self, perm: np.ndarray) -> None:
+        """Put node perm[k] at position k in every per-node array."""
+        if self.order is None:
+            self.order = np.arange(self.n)
+        for name in self.FIELDS:
+            a = getattr(self, name)
+            if a is not None:
+                setattr(self, name, np.ascontiguousarray(a[perm]))
+
+    def restore_order(self) -> None:
+        """Back to the nodes' original order (as built from the release)."""
+        if self.order is not None:
+            self.reorder(np.argsort(self.order, kind="stable"))
+            self.order = None
 
     def phase_or_zeros(self) -> np.ndarray:
         """The phase of every node (all 0, the mixture, in one-phase runs)."""
@@ -204,9 +222,12 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
     observe = Observer(phys, num, end_time, output_interval, on_output)
     rule = TIME_STEP_RULES[num.time_step]
     rhs0 = model.stages[0]
+    sort = P.n >= SORT_MIN_NODES
     t, n_steps, n_rhs = 0.0, 0, 0
     wall0 = last_prog = time.perf_counter()
     while True:
+        if sort and not model.nl.valid(P.x, P.hsm, P.active):
+            _sort_by_cell(P, model, steps)
         model.evaluate(P, P.x, P.v, rhs0)
         model.accept(P, rhs0)
         n_rhs += 1
@@ -232,30 +253,64 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
             last_prog = now
             progress(t, {"steps": n_steps, "particles": int(P.active.sum()),
                          "steps_per_s": n_steps / max(now - wall0, 1e-9)})
+    P.restore_order()
     out = next(s for s in steps if isinstance(s, LeaveDomain))
     return RunResult(P, t, n_steps, n_rhs, t if reason in ("stopped", "at_rest") else None,
                      time.perf_counter() - wall0, out.volume_out, observe.peak_ke, observe.history,
                      stop_reason=reason, n_neighbour_builds=model.nl.n_builds)
 
 
-def _snapshot(P: Particles, e, t: float, ke: float) -> dict:
+# Runs of at least this many nodes are sorted by neighbour-list cell whenever the list is
+# rebuilt at the start of a step, so that neighbours sit close in memory (smaller runs fit
+# in the caches; benchmarks/bench_rhs.py measures the gain on a shuffled lattice).
+SORT_MIN_NODES = 20_000
+
+
+def _sort_by_cell(P: Particles, model, steps) -> None:
+    """Reorder the nodes (and every per-node array of the model and the sub-steps) by the
+    cell of a grid of the neighbour list's cell size, row by row."""
+    nl = model.nl
     act = P.active
-    hn = np.where(act, e.hn, 0.0)
-    rho_scale = np.where((hn > 0) & (e.gn > 0), e.gn * hn, 1.0)
+    h = float(P.hsm[act].mean()) if act.any() else 1.0
+    size = nl.sup * h * (1.0 + nl.skin_factor)
+    x = P.x
+    ix = np.floor((x[:, 0] - x[:, 0].min()) / size).astype(np.int64)
+    iy = np.floor((x[:, 1] - x[:, 1].min()) / size).astype(np.int64)
+    key = np.where(act, iy * (ix.max() + 1) + ix, np.iinfo(np.int64).max)
+    perm = np.argsort(key, kind="stable")
+    P.reorder(perm)
+    model.reorder(perm)
+    for sub in steps:
+        if hasattr(sub, "reorder"):
+            sub.reorder(perm)
+
+
+def _snapshot(P: Particles, e, t: float, ke: float) -> dict:
+    if P.order is not None:  # outputs keep the nodes' original order
+        back = np.argsort(P.order, kind="stable")
+        return _snapshot_at(P, e, t, ke, back)
+    return _snapshot_at(P, e, t, ke, slice(None))
+
+
+def _snapshot_at(P: Particles, e, t: float, ke: float, k) -> dict:
+    act = P.active[k]
+    hn = np.where(act, e.hn[k], 0.0)
+    gn = e.gn[k]
+    rho_scale = np.where((hn > 0) & (gn > 0), gn * hn, 1.0)
     return {
         "t": t,
-        "x": P.x.copy(),
-        "v": P.v.copy(),
-        "speed": np.where(act, e.speed, 0.0),
+        "x": P.x[k].copy(),
+        "v": P.v[k].copy(),
+        "speed": np.where(act, e.speed[k], 0.0),
         "h": hn,  # normal depth
-        "H": P.H.copy(),
-        "M": P.M.copy(),
-        "hsm": P.hsm.copy(),
-        "pb": np.where(act, P.pb, 0.0),
-        "pb_over_gh": P.pb / rho_scale,
+        "H": P.H[k].copy(),
+        "M": P.M[k].copy(),
+        "hsm": P.hsm[k].copy(),
+        "pb": np.where(act, P.pb[k], 0.0),
+        "pb_over_gh": P.pb[k] / rho_scale,
         "active": act.copy(),
-        "cos": e.cos.copy(),
+        "cos": e.cos[k].copy(),
         "ke": ke,
-        "p_column": None if P.p is None else P.p.copy(),
-        "phase": None if P.phase is None else P.phase,
+        "p_column": None if P.p is None else P.p[k].copy(),
+        "phase": None if P.phase is None else P.phase[k].copy(),
     }

@@ -79,6 +79,9 @@ class Drag:
         self.cap = -1
         self.last_impulse = 0.0
 
+    def reorder(self, perm):
+        self.rho_a = self.rho_a[perm]
+
     def __call__(self, P, rhs0, inc, dt):
         m, phys, num = self.model, self.phys, self.num
         nl = m.nl
@@ -114,6 +117,11 @@ class CosinePore:
         self.out = np.zeros(P.n)
         self.hmix_prev = None
 
+    def reorder(self, perm):
+        self.mask = self.mask[perm]
+        if self.hmix_prev is not None:
+            self.hmix_prev = self.hmix_prev[perm]
+
     def __call__(self, P, rhs0, inc, dt):
         ph = self.phys
         if self.two:
@@ -146,6 +154,15 @@ class FdPore:
         self.fluid = (P.phase != 0) if two_phase else None
         self.hmix_prev = None
         self.por_prev = None
+
+    def reorder(self, perm):
+        self.cv, self.Em = self.cv[perm], self.Em[perm]
+        if self.fluid is not None:
+            self.fluid = self.fluid[perm]
+        for name in ("hmix_prev", "por_prev"):
+            a = getattr(self, name)
+            if a is not None:
+                setattr(self, name, a[perm])
 
     def __call__(self, P, rhs0, inc, dt):
         ph = self.phys
@@ -180,6 +197,9 @@ class Smoothing:
         self.kmon = self.hsm0 / np.maximum(P.M / np.maximum(P.H, 1e-12), 1e-300) ** (1.0 / num.dim)
         self.lo = 0.5 * self.hsm0
         self.hi = num.hsm_max_factor * self.hsm0
+
+    def reorder(self, perm):
+        self.hsm0, self.kmon, self.lo, self.hi = (a[perm] for a in (self.hsm0, self.kmon, self.lo, self.hi))
 
     def __call__(self, P, rhs0, inc, dt):
         if self.kind == "monaghan":

@@ -134,3 +134,47 @@ def test_every_run_says_why_it_ended():
     d["model"]["rheology"] = {"law": "frictional", "phi_deg": 30.0}
     _, _, _, res, _ = _run(d)
     assert res.stop_reason == "at_rest" and res.peak_ke == 0.0
+
+
+def test_sorting_by_cell_changes_nothing_but_the_memory_order(monkeypatch):
+    """Nodes given in a shuffled order and sorted by neighbour-list cell at every rebuild
+    (forced here on a small 2D run): the result, returned in the order the nodes were given,
+    equals the unsorted run's (shuffled alike) to 1e-9 m, and so do the snapshots."""
+    from engine import solver
+
+    d = _slope(end=1.0)
+    d["scenario"]["dimension"] = 2
+    d["terrain"]["width"] = 40.0
+    d["release"]["box"]["y"] = [-5.0, 5.0]
+    d["numerics"]["spacing"] = 1.0
+    seen = {}
+
+    def grab(tag):
+        def f(s):
+            seen.setdefault(tag, []).append(s["x"].copy())
+        return f
+
+    scn = load_scenario(d)
+    plain = api.simulate(*_prepared(scn), scn.scenario.end_time, 0.5, on_output=grab("plain"))
+    monkeypatch.setattr(solver, "SORT_MIN_NODES", 0)
+    calls = []
+    real = solver._sort_by_cell
+    monkeypatch.setattr(solver, "_sort_by_cell", lambda *a: (calls.append(1), real(*a)))
+    P, *rest = _prepared(scn)
+    q = np.random.default_rng(7).permutation(P.n)
+    for name in P.FIELDS:
+        if getattr(P, name) is not None:
+            setattr(P, name, np.ascontiguousarray(getattr(P, name)[q]))
+    sorted_ = api.simulate(P, *rest, scn.scenario.end_time, 0.5, on_output=grab("sorted"))
+    assert len(calls) >= 2  # it did sort, at more than one rebuild
+    assert sorted_.particles.order is None
+    assert np.abs(plain.particles.x[q] - sorted_.particles.x).max() < 1e-9
+    assert len(seen["plain"]) == len(seen["sorted"]) >= 3
+    for a, b in zip(seen["plain"], seen["sorted"], strict=True):
+        assert np.abs(a[q] - b).max() < 1e-9
+
+
+def _prepared(scn):
+    scene = build_scene(scn, None)
+    phys, num, P, _ = api.prepare(scn, scene)
+    return P, scene.terrain, scene.walls, phys, num
