@@ -77,6 +77,7 @@ def prepare(scn: Scenario, scene: Scene):
                    alpha=nm.artificial_viscosity, shepard=nm.height == "shepard", smoothing=nm.smoothing,
                    stop_ke_fraction=nm.stop_ke_fraction, max_steps=nm.max_steps,
                    time_step=nm.time_step, stop_rule=nm.stop_rule, neighbour_skin=nm.neighbour_skin,
+                   threads=nm.threads,
                    hsm_max_factor=nm.smoothing_max_factor or (50.0 if dim == 1 else 2.0),
                    kernel_scale=1.0 / lattice_sum(KERNELS[nm.kernel], dim, nm.smoothing_factor))
     N = scene.n
@@ -139,10 +140,6 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
 
 def simulate_scenario(scn: Scenario, base_dir=None, progress=None, keep_frames=True):
     """Run a scenario in memory: returns (scene, recorder, result, choice)."""
-    if scn.numerics.threads:
-        import numba
-
-        numba.set_num_threads(min(scn.numerics.threads, numba.config.NUMBA_NUM_THREADS))
     scene = build_scene(scn, base_dir)
     phys, num, P, choice = prepare(scn, scene)
     rec = Recorder(scene.terrain, scn.scenario.dimension, num.kernel_id, scene.origin,
@@ -206,7 +203,7 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
         "numerics": {"time_step": scn.numerics.time_step, "stop_rule": scn.numerics.stop_rule,
                      "stop_ke_fraction": scn.numerics.stop_ke_fraction,
                      "cfl": scn.numerics.resolved(scn.scenario.dimension)["cfl"],
-                     "neighbour_list_builds": int(res.n_neighbour_builds)},
+                     "neighbour_list_builds": int(res.n_neighbour_builds), "threads": int(res.threads)},
         "runout_origin": list(map(float, scene.origin)),
         "spacing_m": scene.spacing,
         "model": {**choice, "rheology": scn.model.rheology["law"], "integrator": prepare_integrator(scn),

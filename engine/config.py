@@ -231,7 +231,7 @@ class NumericsSection(_Strict):
     artificial_viscosity: float = Field(0.3, ge=0.0, le=5.0, description="Monaghan artificial viscosity alpha (-).")
     height: Literal["shepard", "summation"] = Field("shepard", description="Depth by normalized (eq. 4.80) or plain summation (eq. 4.65).")
     max_steps: int = Field(2_000_000, gt=0, description="Hard cap on time steps.")
-    threads: int | None = Field(None, gt=0, description="Numba threads (default: all cores).")
+    threads: int | None = Field(None, gt=0, description="Numba threads of the run (default: 1 below 20,000 nodes, where a parallel region costs more than it saves and a worker shares the cores with others; all cores above).")
 
     def resolved(self, dim: int) -> dict:
         p = FIDELITY[self.fidelity]

@@ -95,6 +95,21 @@ def dWdr(kernel_id, r, h, dim):
     return norm(kernel_id, h, dim) * dw_q(kernel_id, r / h) / h
 
 
+@njit(cache=True, inline="always")
+def W_dW(kernel_id, r, h, dim):
+    """(W, dW/dr) at r with one normalization and one division (the depth pass needs both)."""
+    ih = 1.0 / h
+    if kernel_id == 0:
+        c = 2.0 / 3.0 if dim == 1 else 10.0 / (7.0 * math.pi)
+    elif kernel_id == 1:
+        c = 1.0 / 120.0 if dim == 1 else 7.0 / (478.0 * math.pi)
+    else:
+        c = 1.0 / (math.sqrt(math.pi) * _ERF3) if dim == 1 else 1.0 / (math.pi * _G2)
+    nrm = c * ih if dim == 1 else c * ih * ih
+    q = r * ih
+    return nrm * w_q(kernel_id, q), nrm * ih * dw_q(kernel_id, q)
+
+
 def lattice_sum(kernel_id: int, dim: int, factor: float) -> float:
     """Sum of W over a regular lattice of unit spacing with h = factor (the discrete
     partition of unity of the initial node lattice; 1 for an exact quadrature)."""

@@ -14,6 +14,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -77,6 +78,7 @@ class Numerics:
     time_step: str = "thesis"  # thesis (eq. 4.76) | lagrangian
     stop_rule: str = "energy_and_moving"  # energy_and_moving | energy
     neighbour_skin: float = 0.2  # Verlet skin as a fraction of the kernel support
+    threads: int | None = None  # Numba threads (None: threads_for)
 
 
 @dataclass
@@ -141,6 +143,21 @@ class RunResult:
     history: list = field(default_factory=list)
     stop_reason: str = "end_time"
     n_neighbour_builds: int = 0
+    threads: int = 1
+
+
+# Below this many nodes a run uses one thread: a parallel region costs a few microseconds on
+# an idle machine and a scheduler time slice on a busy one (a worker shares its cores), more
+# than the region saves.
+PARALLEL_MIN_NODES = 20_000
+
+
+def threads_for(requested: int | None, n: int) -> int:
+    """The Numba threads a run of n nodes uses."""
+    top = numba.config.NUMBA_NUM_THREADS
+    if requested:
+        return max(1, min(requested, top))
+    return 1 if n < PARALLEL_MIN_NODES else top
 
 
 @njit(cache=True)
@@ -213,6 +230,18 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
              end_time: float, output_interval: float, on_output=None, progress=None,
              erosion=None) -> RunResult:
     """Integrate from t = 0 to ``end_time`` (or until the flow has stopped)."""
+    before = numba.get_num_threads()
+    threads = threads_for(num.threads, P.n)
+    numba.set_num_threads(threads)
+    try:
+        res = _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output, progress, erosion)
+    finally:
+        numba.set_num_threads(before)
+    res.threads = threads
+    return res
+
+
+def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output, progress, erosion):
     walls = np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, 4)
     terrain = erosion.terrain if erosion is not None else terrain
     model = model_for(P, terrain, walls, phys, num)

@@ -14,7 +14,7 @@ import math
 
 from numba import njit, prange
 
-from engine.kernels import W, dWdr, support
+from engine.kernels import W, W_dW, support
 
 
 @njit(parallel=True, fastmath=True, cache=True)
@@ -52,13 +52,13 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale, of
             rs = sup * hij
             if r2 < rs * rs:
                 r = math.sqrt(r2)
-                w = W(kernel_id, r, hij, dim)
+                w, dw = W_dW(kernel_id, r, hij, dim)
                 num += M[j] * w
                 den += inv_prev[j] * w
                 pj[c] = j
                 pdx[c] = dx
                 pdy[c] = dy
-                pdw[c] = dWdr(kernel_id, r, hij, dim) / r if r > 0.0 else 0.0
+                pdw[c] = dw / r if r > 0.0 else 0.0
                 c += 1
         cnt[i] = c - off[i]
         out_sum[i] = num * scale

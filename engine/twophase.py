@@ -35,7 +35,7 @@ import math
 from numba import njit, prange
 
 from engine.interaction import drag_coeff
-from engine.kernels import W, dWdr, support
+from engine.kernels import W, W_dW, support
 
 
 @njit(parallel=True, fastmath=True, cache=True)
@@ -79,7 +79,7 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
             if r2 >= rs * rs:
                 continue
             r = math.sqrt(r2)
-            w = W(kernel_id, r, hij, dim)
+            w, dw = W_dW(kernel_id, r, hij, dim)
             mw = M[j] * w
             if phase[j] == ph:
                 num += mw
@@ -87,7 +87,7 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
                 pj[c] = j
                 pdx[c] = dx
                 pdy[c] = dy
-                pdw[c] = dWdr(kernel_id, r, hij, dim) / r if r > 0.0 else 0.0
+                pdw[c] = dw / r if r > 0.0 else 0.0
                 c += 1
             else:
                 on += mw
