@@ -210,13 +210,14 @@ def write_netcdf(path: Path, ter: Terrain, frames: list[dict], dim: int, profile
 
 def write_quicklook(path: Path, ter: Terrain, deposit: np.ndarray, front_t, front_x, title: str,
                     extra_fronts: dict | None = None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # the object API with the Agg canvas: no pyplot (its import costs ~0.5 s a process)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     x0, x1, y0, y1 = ter.extent()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.6, 1]})
+    fig = Figure(figsize=(11, 4.2))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.6, 1]})
     if ter.z.shape[0] > 1:
         zx = np.gradient(ter.z, ter.dx, axis=1)
         zy = np.gradient(ter.z, ter.dy, axis=0)
@@ -247,4 +248,3 @@ def write_quicklook(path: Path, ter: Terrain, deposit: np.ndarray, front_t, fron
     ax2.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
