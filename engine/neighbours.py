@@ -2,7 +2,7 @@
 
 ``VerletList`` holds, for every real node i, the nodes j (real nodes and wall ghosts) with
 ``|x_i - x_j| < sup (h_i + h_j) / 2 + skin`` at the time of its build, in CSR form
-(``off[i] : off[i + 1]`` of ``nbr``). The gather passes of one evaluation (``engine/rhs.py``)
+(``off[i] : off[i + 1]`` of ``nbr``), built in one pass into a padded buffer and packed. The gather passes of one evaluation (``engine/rhs.py``)
 walk it and keep the pairs inside the kernel's support. It stays valid while no pair can have
 come closer than the skin allows: with ``d_i = |dx_i - u| + sup max(h_i - h_i,build, 0) / 2``
 (``dx_i`` the displacement since the build, ``u`` the mean displacement where there are no
@@ -87,9 +87,9 @@ def build(x: np.ndarray, radius: float, active: np.ndarray | None = None, reach:
 
 
 @njit(cache=True, inline="always")
-def _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy, out, pos, write):
-    """The cell walk: the nodes j != i within ``sup (h_i + h_j)/2 + skin`` of node i, written
-    to out[pos:] when ``write``; returns their number."""
+def _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy, out, pos, cap):
+    """The cell walk: the nodes j != i within ``sup (h_i + h_j)/2 + skin`` of node i, the
+    first ``cap`` of them written to out[pos:]; returns their number."""
     xi = x[i, 0]
     yi = x[i, 1]
     hi = hsm[i]
@@ -108,31 +108,37 @@ def _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy, 
                 dy = yi - x[j, 1]
                 rs = sup * 0.5 * (hi + hsm[j]) + skin
                 if dx * dx + dy * dy < rs * rs:
-                    if write:
+                    if c < cap:
                         out[pos + c] = j
                     c += 1
     return c
 
 
 @njit(parallel=True, cache=True)
-def _verlet_count(x, hsm, nreal, active, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
-                  counts):
-    dummy = np.empty(0, np.int32)
+def _verlet_fill(x, hsm, nreal, active, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
+                 cap, buf, counts):
+    """One pass: node i's list into buf[i cap : i cap + cap] and its length into counts[i]
+    (a length over cap means the caller must enlarge cap and call again; cap = 0 counts)."""
     for i in prange(nreal):
         if not active[i]:
             counts[i] = 0
             continue
         counts[i] = _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
-                          dummy, 0, False)
+                          buf, i * cap, cap)
 
 
-@njit(parallel=True, cache=True)
-def _verlet_fill(x, hsm, nreal, active, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
-                 off, nbr):
-    for i in prange(nreal):
-        if active[i]:
-            _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
-                  nbr, off[i], True)
+@njit(cache=True)
+def _compact(buf, counts, cap, n, off):
+    """The padded lists of ``_verlet_fill`` packed in place into CSR form (off[i] <= i cap)."""
+    off[0] = 0
+    for i in range(n):
+        off[i + 1] = off[i] + counts[i]
+    for i in range(n):
+        b = i * cap
+        o = off[i]
+        if o != b:
+            for c in range(counts[i]):
+                buf[o + c] = buf[b + c]
 
 
 @njit(cache=True)
@@ -253,6 +259,8 @@ class VerletList:
         self.wid = np.zeros(0, np.int64)
         self.n_builds = 0
         self.n_checks = 0
+        self.cap = 0  # room per node in the one-pass build (grown when a list outgrows it)
+        self._counts = np.zeros(0, np.int64)
         self.X = np.zeros((0, 2))  # positions of real nodes and ghosts at the build
         self.ACT = np.zeros(0, np.bool_)
 
@@ -301,16 +309,21 @@ class VerletList:
             self._H[n:] = hsm[self.src]
         size = self.sup * h_typ + self.skin
         cl = build(self.X, size, self.ACT)
-        counts = np.empty(n, np.int64)
+        if self._counts.shape[0] != n:
+            self._counts = np.empty(n, np.int64)
+            self.off = np.zeros(n + 1, np.int64)
+        counts = self._counts
         args = (self.X, self._H, n, self.ACT, self.sup, self.skin, hmax, cl.start, cl.index, cl.xmin,
                 cl.ymin, cl.size, cl.ncx, cl.ncy)
-        _verlet_count(*args, counts)
-        off = np.zeros(n + 1, np.int64)
-        np.cumsum(counts, out=off[1:])
-        if self.nbr.shape[0] < off[-1]:
-            self.nbr = np.empty(int(off[-1] * 1.25) + 16, np.int32)
-        _verlet_fill(*args, off, self.nbr)
-        self.off = off
+        while True:
+            if self.nbr.shape[0] < n * self.cap:
+                self.nbr = np.empty(n * self.cap, np.int32)
+            _verlet_fill(*args, self.cap, self.nbr, counts)
+            mx = int(counts.max()) if n else 0
+            if mx <= self.cap:
+                break
+            self.cap = int(1.3 * mx) + 8  # a list outgrew its room (or the first build): again
+        _compact(self.nbr, counts, self.cap, n, self.off)
         self.x_ref = x.copy()
         self.h_ref = hsm.copy()
         self.n_builds += 1
