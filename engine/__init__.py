@@ -1,0 +1,54 @@
+"""The runout engine.
+
+Importing the package points Numba's on-disk kernel cache (the ``cache=True`` kernels) at a
+per-user folder, before any engine module imports Numba: ``$NUMBA_CACHE_DIR`` when the user
+set it, else ``${XDG_CACHE_HOME:-~/.cache}/runout/numba``; a folder that cannot be written
+falls back to a temporary one, with a warning. The package folder is never written to, so an
+installed (read-only, or shared) copy of the engine keeps its compiled kernels per user.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+
+def _writable(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+def numba_cache_dir() -> Path:
+    """The folder of Numba's kernel cache, created if needed (see the module docstring)."""
+    given = os.environ.get("NUMBA_CACHE_DIR")
+    if given:
+        folder = Path(given).expanduser()
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        folder = Path(base) / "runout" / "numba"
+    if not _writable(folder):
+        uid = os.getuid() if hasattr(os, "getuid") else "user"
+        fallback = Path(tempfile.gettempdir()) / f"runout-numba-{uid}"
+        warnings.warn(f"the Numba cache folder {folder} is not writable; using {fallback}",
+                      RuntimeWarning, stacklevel=2)
+        folder = fallback if _writable(fallback) else Path(tempfile.mkdtemp(prefix="runout-numba-"))
+    return folder
+
+
+def _set_numba_cache_dir() -> None:
+    folder = str(numba_cache_dir())
+    os.environ["NUMBA_CACHE_DIR"] = folder
+    cfg = sys.modules.get("numba.core.config")
+    if cfg is not None:  # numba imported before the engine: its config was read already
+        cfg.CACHE_DIR = folder
+
+
+_set_numba_cache_dir()
