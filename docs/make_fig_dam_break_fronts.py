@@ -27,7 +27,7 @@ OUT = ROOT / "docs" / "dam_break_fronts.png"
 
 def fronts(name: str):
     scn = load_scenario(SCEN / f"{name}.toml")
-    _, rec, _, choice = simulate_scenario(scn, keep_frames=False)
+    _, rec, _, choice = simulate_scenario(scn)
     t = [r["t"] for r in rec.rows]
     if choice["phases"] == 2:
         return t, {"solid": [r["solid_front_distance"] for r in rec.rows],

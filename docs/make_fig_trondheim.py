@@ -29,7 +29,7 @@ def run(case, keep=False):
     scene = build_scene(scn, ROOT / "scenarios")
     phys, num, P, choice = api.prepare(scn, scene)
     rec = Recorder(scene.terrain, 2, num.kernel_id, scene.origin, scn.report.front_threshold, phys.rho_b, True,
-                   keep_frames=False, kernel_scale=num.kernel_scale)
+                   kernel_scale=num.kernel_scale)
     cols = []
 
     def on_out(s):

@@ -136,8 +136,13 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
     return phys, num, P, choice
 
 
-def simulate_scenario(scn: Scenario, base_dir=None, progress=None, keep_frames=True):
-    """Run a scenario in memory: returns (scene, recorder, result, choice)."""
+def simulate_scenario(scn: Scenario, base_dir=None, progress=None, sink=None):
+    """Run a scenario in memory: returns (scene, recorder, result, choice).
+
+    ``sink``: where the grids and 1D node profiles of every output time go as they are made
+    (``engine.io.SnapshotWriter`` streams them to ``snapshots.nc``,
+    ``engine.outputs.CollectingSink`` keeps them); None keeps none of them.
+    """
     if scn.numerics.threads:
         import numba
 
@@ -146,7 +151,7 @@ def simulate_scenario(scn: Scenario, base_dir=None, progress=None, keep_frames=T
     phys, num, P, choice = prepare(scn, scene)
     rec = Recorder(scene.terrain, scn.scenario.dimension, num.kernel_id, scene.origin,
                    scn.report.front_threshold, phys.rho_b, scn.terrain.kind is not None,
-                   keep_frames=keep_frames, kernel_scale=num.kernel_scale)
+                   kernel_scale=num.kernel_scale, sink=sink)
     end = scn.scenario.end_time
 
     def _prog(t, info):
@@ -237,6 +242,8 @@ def _clean(o):
 
 
 def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summary: dict) -> None:
+    """The end-of-run products (rasters, time series, quicklook, summary) into ``folder``;
+    ``snapshots.nc`` is not among them: it is streamed during the run (see ``run``)."""
     ter = scene.terrain
     nod = np.nan
     wet_max = rec.max_depth > 0
@@ -267,35 +274,6 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
         w.writeheader()
         for r in rec.rows:
             w.writerow(r)
-    profiles = None
-    if scn.scenario.dimension == 1 and rec.profiles:
-        n = max(len(p["x"]) for p in rec.profiles)
-        T = len(rec.profiles)
-
-        def stack(k):
-            a = np.full((T, n), np.nan)
-            for i, p in enumerate(rec.profiles):
-                a[i, :len(p[k])] = p[k]
-            return a
-
-        profiles = {
-            "node_x": (("time", "node"), stack("x"), {"units": "m", "long_name": "node position"}),
-            "node_depth": (("time", "node"), stack("h"), {"units": "m", "long_name": "node depth normal to the bed"}),
-            "node_speed": (("time", "node"), stack("speed"), {"units": "m s-1", "long_name": "node speed"}),
-            "node_basal_excess_pore_pressure": (("time", "node"), stack("pb"),
-                                                {"units": "Pa", "long_name": "node basal excess pore pressure"}),
-        }
-        if rec.profiles[0].get("phase") is not None:
-            ph = np.full((T, n), -1.0)
-            for i, p in enumerate(rec.profiles):
-                ph[i, :len(p["phase"])] = p["phase"]
-            profiles["node_phase"] = (("time", "node"), ph, {"long_name": "node phase (0 solid, 1 fluid)"})
-        if rec.profiles[0].get("p_column") is not None:
-            cols = np.stack([p["p_column"] for p in rec.profiles])
-            profiles["node_pore_pressure_column"] = (("time", "node", "zeta"), cols,
-                                                     {"units": "Pa", "long_name": "excess pore pressure on the FD column"})
-    io.write_netcdf(folder / "snapshots.nc", ter, rec.frames or [{"t": 0.0, **rec.last}],
-                    scn.scenario.dimension, profiles)
     ft = [r["t"] for r in rec.rows]
     fx = [r["front_distance"] for r in rec.rows]
     extra = None
@@ -308,22 +286,37 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
 
 
 def run(scn: Scenario, base_dir: Path | str | None, out_dir: Path | str, progress=None) -> dict:
-    """Simulate and write all products into ``out_dir`` atomically; returns the summary."""
+    """Simulate and write all products into ``out_dir`` atomically; returns the summary.
+
+    The products are made in a temporary sibling folder that exists from the start of the run
+    (``snapshots.nc`` is streamed into it frame by frame while the solver runs, unless
+    ``report.snapshots = false``), renamed to ``out_dir`` at the end and removed on any failure.
+    """
     out_dir = Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ScenarioError(f"output folder {out_dir} exists and is not empty", field="out")
     t0 = time.perf_counter()
-    scene, rec, res, choice = simulate_scenario(scn, base_dir, progress)
-    summary = summary_of(scn, scene, rec, res, choice)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    sink = None
     try:
+        if scn.report.snapshots:
+            sink = io.SnapshotWriter(tmp / "snapshots.nc")
+        scene, rec, res, choice = simulate_scenario(scn, base_dir, progress, sink=sink)
+        if sink is not None:
+            sink.close(fallback=rec.last)
+        summary = summary_of(scn, scene, rec, res, choice)
         summary["wall_s"] = time.perf_counter() - t0
         write_outputs(tmp, scn, scene, rec, summary)
         if out_dir.exists():
             out_dir.rmdir()
         os.replace(tmp, out_dir)
     except BaseException:
+        if sink is not None:
+            try:
+                sink.close()
+            except Exception:  # noqa: BLE001 - the run's own error is the one to report
+                pass
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return summary

@@ -170,42 +170,149 @@ def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NO
                      overview_resampling="average")
 
 
-def write_netcdf(path: Path, ter: Terrain, frames: list[dict], dim: int, profiles: dict | None = None) -> None:
-    """CF-style NetCDF of the gridded snapshots (depth, speed, basal pore pressure...)."""
-    import xarray as xr
+GRID_VARS = {
+    "depth": ("flow depth normal to the bed", "m"),
+    "speed": ("depth-averaged speed", "m s-1"),
+    "basal_excess_pore_pressure": ("basal excess pore pressure", "Pa"),
+    "p_rel": ("relative basal excess pore pressure", "1"),
+    "solid_depth": ("solid phase depth normal to the bed", "m"),
+    "fluid_depth": ("fluid phase depth normal to the bed", "m"),
+    "porosity": ("porosity h_w / h", "1"),
+}
 
-    xs, ys = ter.cell_centres()
-    t = np.array([f["t"] for f in frames])
-    data_vars = {}
-    names = {
-        "depth": ("flow depth normal to the bed", "m"),
-        "speed": ("depth-averaged speed", "m s-1"),
-        "basal_excess_pore_pressure": ("basal excess pore pressure", "Pa"),
-        "p_rel": ("relative basal excess pore pressure", "1"),
-        "solid_depth": ("solid phase depth normal to the bed", "m"),
-        "fluid_depth": ("fluid phase depth normal to the bed", "m"),
-        "porosity": ("porosity h_w / h", "1"),
-    }
-    for k, (long, unit) in names.items():
-        if k in frames[0]:
-            stack = np.stack([f[k] for f in frames]).astype(np.float32)
-            data_vars[k] = (("time", "y", "x"), stack, {"long_name": long, "units": unit})
-    for k in sorted(frames[0]):
-        if k.endswith("_depth") and k not in data_vars and k not in names:
-            stack = np.stack([f[k] for f in frames]).astype(np.float32)
-            data_vars[k] = (("time", "y", "x"), stack, {"long_name": k.replace("_", " "), "units": "m"})
-    coords = {
-        "time": ("time", t, {"units": "s", "long_name": "simulated time", "standard_name": "time"}),
-        "x": ("x", xs, {"units": "m", "standard_name": "projection_x_coordinate"}),
-        "y": ("y", ys, {"units": "m", "standard_name": "projection_y_coordinate"}),
-    }
-    ds = xr.Dataset(data_vars, coords=coords,
-                    attrs={"Conventions": "CF-1.8", "title": "runout snapshots", "crs": ter.crs or "",
-                           "dimension": dim})
-    if profiles:
-        for k, (dims, arr, attrs) in profiles.items():
-            ds[k] = (dims, arr, attrs)
-    ds.to_netcdf(path, engine="h5netcdf")
+# 1D node profiles: file variable <- (key of the recorder's profile, attributes)
+NODE_VARS = {
+    "node_x": ("x", {"units": "m", "long_name": "node position"}),
+    "node_depth": ("h", {"units": "m", "long_name": "node depth normal to the bed"}),
+    "node_speed": ("speed", {"units": "m s-1", "long_name": "node speed"}),
+    "node_basal_excess_pore_pressure": ("pb", {"units": "Pa", "long_name": "node basal excess pore pressure"}),
+}
+
+
+class SnapshotWriter:
+    """``snapshots.nc`` written frame by frame: CF-1.8 NetCDF-4 (HDF5) through h5netcdf.
+
+    The file is created by the constructor (at the start of the run); ``start`` writes the grid
+    (x, y cell centres, CRS); each ``frame`` extends the unlimited ``time`` dimension by one and
+    writes that frame's grids ``(time, y, x)`` as float32 and, in 1D, the node profiles
+    ``(time, node)`` and the FD columns ``(time, node, zeta)`` (float64, as the solver holds them;
+    NaN pads a frame with fewer nodes, -1 the phase). Every variable along ``time`` is chunked one
+    frame per chunk, shuffled and gzip-compressed (``level``), so nothing accumulates in memory and
+    a reader takes one frame without inflating the others. ``close`` ends the file; a file with no
+    frame gets the last grids of ``fallback`` (if given) at t = 0, as before.
+
+    It is the frame sink of ``engine.outputs.Recorder``; use it as a context manager or call
+    ``close``.
+    """
+
+    def __init__(self, path: Path | str, level: int = 4):
+        import h5netcdf
+
+        self.path = Path(path)
+        self.level = level
+        self.n = 0
+        self.dim = None
+        self._vars: list[str] = []
+        self._nodes = 0
+        self._f = h5netcdf.File(self.path, "w")
+
+    # ------------------------------------------------------------------ the sink protocol
+    def start(self, ter: Terrain, dim: int) -> None:
+        f = self._f
+        xs, ys = ter.cell_centres()
+        self.dim = dim
+        self._shape = ter.z.shape
+        f.attrs.update({"Conventions": "CF-1.8", "title": "runout snapshots", "crs": ter.crs or "",
+                        "dimension": np.int64(dim)})
+        f.dimensions["time"] = None
+        f.dimensions["y"] = len(ys)
+        f.dimensions["x"] = len(xs)
+        tv = f.create_variable("time", ("time",), np.float64, chunks=(1024,), fillvalue=np.nan)
+        tv.attrs.update({"units": "s", "long_name": "simulated time", "standard_name": "time"})
+        for name, vals in (("x", xs), ("y", ys)):
+            v = f.create_variable(name, (name,), np.float64, data=np.asarray(vals, np.float64), fillvalue=np.nan)
+            v.attrs.update({"units": "m", "standard_name": f"projection_{name}_coordinate"})
+
+    def _var(self, name: str, dims: tuple, dtype, attrs: dict, fill=np.nan) -> None:
+        f = self._f
+        chunks = (1,) + tuple(f.dimensions[d].size for d in dims[1:])
+        v = f.create_variable(name, dims, dtype, chunks=chunks, fillvalue=dtype(fill), compression="gzip",
+                              compression_opts=self.level, shuffle=True)
+        v.attrs.update(attrs)
+        self._vars.append(name)
+
+    def _create(self, grids: dict, profile: dict | None) -> None:
+        for k, (long, unit) in GRID_VARS.items():
+            if k in grids:
+                self._var(k, ("time", "y", "x"), np.float32, {"long_name": long, "units": unit})
+        for k in sorted(grids):
+            if k.endswith("_depth") and k not in GRID_VARS:
+                self._var(k, ("time", "y", "x"), np.float32, {"long_name": k.replace("_", " "), "units": "m"})
+        if profile is None:
+            return
+        f = self._f
+        self._nodes = len(profile["x"])
+        f.dimensions["node"] = self._nodes
+        for name, (_, attrs) in NODE_VARS.items():
+            self._var(name, ("time", "node"), np.float64, dict(attrs))
+        if profile.get("phase") is not None:
+            self._var("node_phase", ("time", "node"), np.float64, {"long_name": "node phase (0 solid, 1 fluid)"})
+        if profile.get("p_column") is not None:
+            f.dimensions["zeta"] = np.shape(profile["p_column"])[1]
+            self._var("node_pore_pressure_column", ("time", "node", "zeta"), np.float64,
+                      {"units": "Pa", "long_name": "excess pore pressure on the FD column"})
+
+    def _padded(self, a, fill: float) -> np.ndarray:
+        a = np.asarray(a, np.float64)
+        out = np.full((self._nodes,) + a.shape[1:], fill)
+        n = min(len(a), self._nodes)
+        out[:n] = a[:n]
+        return out
+
+    def frame(self, t: float, grids: dict, profile: dict | None = None) -> None:
+        if self.n == 0:
+            self._create(grids, profile)
+        f = self._f
+        i = self.n
+        f.resize_dimension("time", i + 1)
+        f.variables["time"][i] = t
+        v = f.variables
+        for k in self._vars:
+            if k in grids:
+                v[k][i] = np.asarray(grids[k], np.float32)
+        if profile is not None and self._nodes:
+            for name, (key, _) in NODE_VARS.items():
+                v[name][i] = self._padded(profile[key], np.nan)
+            if "node_phase" in v and profile.get("phase") is not None:
+                v["node_phase"][i] = self._padded(profile["phase"], -1.0)
+            if "node_pore_pressure_column" in v and profile.get("p_column") is not None:
+                v["node_pore_pressure_column"][i] = self._padded(profile["p_column"], np.nan)
+        self.n += 1
+
+    def close(self, fallback: dict | None = None) -> None:
+        if self._f is None:
+            return
+        try:
+            if self.n == 0 and fallback and self.dim is not None:
+                self.frame(0.0, fallback)
+        finally:
+            self._f.close()
+            self._f = None
+
+    def __enter__(self) -> SnapshotWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_netcdf(path: Path, ter: Terrain, frames: list[dict], dim: int, profiles: list[dict] | None = None) -> None:
+    """``snapshots.nc`` of frames held in memory (``{"t", **grids}``; 1D ``profiles`` as the
+    recorder makes them), through the same writer as a streamed run."""
+    with SnapshotWriter(path) as w:
+        w.start(ter, dim)
+        for i, fr in enumerate(frames):
+            w.frame(fr["t"], {k: v for k, v in fr.items() if k != "t"}, profiles[i] if profiles else None)
 
 
 def write_quicklook(path: Path, ter: Terrain, deposit: np.ndarray, front_t, front_x, title: str,

@@ -3,6 +3,13 @@
 Grids are SPH interpolations at the DTM cell centres: depth ``H(x) = sum_j M_j W`` (then
 normal ``h = H cos(theta)``), speed and pore pressure as kernel-weighted averages
 ``sum_j M_j W q_j / sum_j M_j W``. Maxima are taken over output times.
+
+The recorder keeps only what the end-of-run products need (maxima, the last grids, one small
+time-series row per output time); the gridded frames and the 1D node profiles of every output
+time go to an optional *frame sink* as they are made and are not kept here. A sink has
+``start(terrain, dim)`` (called once, by the recorder's constructor), ``frame(t, grids,
+profile)`` (once per output time) and ``close()``: ``engine.io.SnapshotWriter`` streams them
+into ``snapshots.nc``; ``CollectingSink`` keeps them in memory (tests, figures).
 """
 
 from __future__ import annotations
@@ -16,11 +23,48 @@ from engine.kernels import SUPPORT
 from engine.terrain import Terrain
 
 
+class FrameSink:
+    """Receives the recorder's frames; this one discards them (the protocol, see the module)."""
+
+    def start(self, ter: Terrain, dim: int) -> None:
+        """The grid (and its CRS) the frames are on, before the first frame."""
+
+    def frame(self, t: float, grids: dict[str, np.ndarray], profile: dict | None = None) -> None:
+        """One output time: the grids (south-up ``(ny, nx)`` arrays, keys as ``Recorder.last``)
+        and, in 1D, the node profile (``x``, ``h``, ``speed``, ``pb``; ``p_column`` (n, nz) and
+        ``phase`` or None)."""
+
+    def close(self) -> None:
+        """The run is over (or failed)."""
+
+
+class CollectingSink(FrameSink):
+    """Keeps every frame in memory: ``frames`` (``{"t", **grids}`` as float32) and ``profiles``
+    (``{"t", "x", "h", "speed", "pb", "p_column", "phase"}``). For tests and figures only:
+    memory grows with the number of output times."""
+
+    def __init__(self, grids: bool = True, profiles: bool = True):
+        self.keep_grids = grids
+        self.keep_profiles = profiles
+        self.frames: list[dict] = []
+        self.profiles: list[dict] = []
+
+    def frame(self, t, grids, profile=None):
+        if self.keep_grids:
+            self.frames.append({"t": t, **{k: np.asarray(v, np.float32) for k, v in grids.items()}})
+        if self.keep_profiles and profile is not None:
+            self.profiles.append({"t": t, **profile})
+
+
 class Recorder:
-    """Accumulates what the output files need, from the solver's ``on_output`` snapshots."""
+    """Accumulates what the output files need, from the solver's ``on_output`` snapshots.
+
+    ``sink``: where each output time's grids and 1D node profile go (see the module); None
+    keeps nothing of them, so memory does not grow with the number of output times.
+    """
 
     def __init__(self, ter: Terrain, dim: int, kernel_id: int, origin, threshold: float,
-                 rho_b: float, generated: bool, keep_frames: bool = True, kernel_scale: float = 1.0):
+                 rho_b: float, generated: bool, kernel_scale: float = 1.0, sink: FrameSink | None = None):
         self.kernel_scale = kernel_scale
         self.ter = ter
         self.dim = dim
@@ -29,19 +73,20 @@ class Recorder:
         self.threshold = threshold
         self.rho_b = rho_b
         self.generated = generated
-        self.keep_frames = keep_frames
+        self.sink = sink
+        self.n_frames = 0
         shape = ter.z.shape
         self.max_depth = np.zeros(shape)
         self.max_speed = np.zeros(shape)
         self.max_pb = np.full(shape, -np.inf)
         self.max_prel = np.full(shape, -np.inf)
         self.last: dict = {}
-        self.frames: list[dict] = []
         self.rows: list[dict] = []
-        self.profiles: list[dict] = []
         self.cos_grid = 1.0 / np.sqrt(1.0 + ter.derivs[1] ** 2 + ter.derivs[2] ** 2)
         self.last_snap: dict | None = None
         self.erosion = None
+        if sink is not None:
+            sink.start(ter, dim)
 
     # ------------------------------------------------------------------ gridding
     def grid(self, snap: dict, mask: np.ndarray | None = None) -> dict:
@@ -122,8 +167,6 @@ class Recorder:
         self.max_prel = np.where(wet, np.maximum(self.max_prel, g["p_rel"]), self.max_prel)
         self.last = g
         self.last_snap = snap
-        if self.keep_frames:
-            self.frames.append({"t": snap["t"], **{k: v.astype(np.float32) for k, v in g.items()}})
         fx, fd = self.reach(g["depth"])
         t = snap["t"]
         extra = {}
@@ -157,11 +200,13 @@ class Recorder:
             "volume_eroded_m3": self.erosion.volume_eroded if self.erosion is not None else 0.0,
             **extra,
         })
-        if self.dim == 1:
-            self.profiles.append({"t": t, "x": snap["x"][:, 0].copy(), "h": h.copy(),
-                                  "speed": sp.copy(), "pb": snap["pb"].copy(),
-                                  "p_column": snap.get("p_column"),
-                                  "phase": None if phase is None else phase.copy()})
+        if self.sink is not None:
+            prof = None
+            if self.dim == 1:
+                prof = {"x": snap["x"][:, 0].copy(), "h": h.copy(), "speed": sp.copy(), "pb": snap["pb"].copy(),
+                        "p_column": snap.get("p_column"), "phase": None if phase is None else phase.copy()}
+            self.sink.frame(t, g, prof)
+        self.n_frames += 1
 
     # ------------------------------------------------------------------ end of run
     def reach(self, depth: np.ndarray) -> tuple[float, float]:

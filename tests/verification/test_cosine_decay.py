@@ -19,6 +19,7 @@ import pytest
 
 from engine.api import simulate_scenario
 from engine.config import load_scenario
+from engine.outputs import CollectingSink
 
 L, H, C_V = 20.0, 1.0, 0.5
 BETA = math.pi ** 2 * C_V / (4 * H ** 2)
@@ -35,24 +36,25 @@ def run():
                   "pore_pressure": {"model": "cosine", "c_v": C_V}},
         "numerics": {"stop_ke_fraction": 0.0},
     })
-    scene, rec, res, choice = simulate_scenario(scn)
+    sink = CollectingSink(grids=False)
+    scene, _, res, choice = simulate_scenario(scn, sink=sink)
     assert choice["pore_pressure"] == "cosine"
-    return scene, rec, res
+    return scene, sink, res
 
 
 def test_initial_pressure_is_liquefied(run):
     """dp_b(0) = p_rel rho' g h cos = (rho - rho_w) g h at every node, within 1e-12 relative."""
-    scene, rec, _ = run
+    scene, sink, _ = run
     rho = 0.6 * 2650.0 + 0.4 * 1000.0
-    p0 = rec.profiles[0]["pb"]
+    p0 = sink.profiles[0]["pb"]
     np.testing.assert_allclose(p0, (rho - 1000.0) * 9.81 * H, rtol=1e-12)
 
 
 def test_layer_stays_put(run):
     """The premise dh/dt = 0: the normal depth stays within 0.5 % of h = 1 m at every node and
     output, and no node moves by more than 1 % of the spacing."""
-    scene, rec, res = run
-    for p in rec.profiles:
+    scene, sink, res = run
+    for p in sink.profiles:
         assert np.all(np.abs(p["h"] - H) < 0.005 * H), (p["t"], p["h"].min(), p["h"].max())
     assert np.abs(res.particles.x[:, 0] - scene.x[:, 0]).max() < 0.01 * scene.spacing
 
@@ -61,10 +63,10 @@ def test_decays_exponentially_at_beta(run):
     """dp_b(t) / dp_b(0) = exp(-beta t), beta = pi^2 c_v / (4 h^2) with the layer's thickness
     h = 1 m, within 1 % (relative to exp(-beta t)) at every node and output up to three
     e-folds (beta t <= 3)."""
-    _, rec, _ = run
-    p0 = rec.profiles[0]["pb"]
+    _, sink, _ = run
+    p0 = sink.profiles[0]["pb"]
     worst = 0.0
-    for p in rec.profiles:
+    for p in sink.profiles:
         if BETA * p["t"] > 3.0 + 1e-9:
             break
         ex = math.exp(-BETA * p["t"])
@@ -77,9 +79,9 @@ def test_decays_exponentially_at_beta(run):
 def test_decay_rate_matches_engine_depth(run):
     """The cosine update itself: with the depth h_e the engine carries (its SPH depth of the
     layer), dp_b(t) / dp_b(0) = exp(-pi^2 c_v t / (4 h_e^2)) within 0.1 % up to beta t = 3."""
-    _, rec, _ = run
-    p0 = rec.profiles[0]["pb"]
-    for p in rec.profiles[1:]:
+    _, sink, _ = run
+    p0 = sink.profiles[0]["pb"]
+    for p in sink.profiles[1:]:
         if BETA * p["t"] > 3.0 + 1e-9:
             break
         h_e = p["h"]

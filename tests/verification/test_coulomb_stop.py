@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from engine.api import simulate_scenario
 from engine.config import load_scenario
+from engine.outputs import CollectingSink
 
 G = 9.81
 
@@ -37,7 +38,7 @@ def scenario(slope=35.0, phi=30.0, thick=2.0, x=(2.0, 12.0), length=40.0, flat=6
     })
 
 
-def check_conservation_and_sanity(scene, rec, res):
+def check_conservation_and_sanity(scene, rec, res, profiles):
     """Volume sum(M) + volume left = initial within 1e-10 relative; no NaN; no negative depth."""
     P = res.particles
     v0 = float(scene.M.sum())
@@ -48,7 +49,7 @@ def check_conservation_and_sanity(scene, rec, res):
     for arr in (P.x, P.v, P.H, P.M):
         assert np.all(np.isfinite(arr))
     assert np.all(P.H[P.active] >= 0.0)
-    for p in rec.profiles:
+    for p in profiles:
         assert np.all(np.isfinite(p["h"])) and np.all(np.isfinite(p["speed"]))
         assert np.all(p["h"] >= 0.0)
     for k in ("depth", "speed"):
@@ -62,32 +63,33 @@ def test_coulomb_mass_stops():
     (40 s), every node is exactly at rest at the end (speeds 0, v = 0), the deposit lies on the
     flat beyond the transition, volume is conserved to 1e-10 relative, no NaN, no negative depth."""
     scn = scenario()
-    scene, rec, res, _ = simulate_scenario(scn)
+    sink = CollectingSink(grids=False)
+    scene, rec, res, _ = simulate_scenario(scn, sink=sink)
     assert res.stopped_at_s is not None and res.stopped_at_s < scn.scenario.end_time, res.stopped_at_s
     P = res.particles
     assert np.all(P.v == 0.0), np.abs(P.v).max()
-    assert rec.profiles[-1]["speed"].max() == 0.0
+    assert sink.profiles[-1]["speed"].max() == 0.0
     assert rec.rows[-1]["kinetic_energy_j"] == 0.0
     assert max(r["max_speed"] for r in rec.rows) > 5.0  # it did slide
     assert P.x[:, 0].min() > 40.0 - 10.0  # all deposited past the start of the transition
-    check_conservation_and_sanity(scene, rec, res)
+    check_conservation_and_sanity(scene, rec, res, sink.profiles)
 
 
-def energy_bounds(scene, rec):
+def energy_bounds(scene, profiles):
     """Per output: (max over nodes of speed - bound_i, KE - released energy), where
     bound_i = sqrt(2 g (Z0_i - Z_i)) + 2 sqrt(g h0_i) (a point mass's frictionless speed plus
     the most the column's pressure can add, Ritter's 2 c0 of a frictionless dam break) and
     the released energy of the mixture is sum M g (Z0 - Z) + 1/2 g sum M (cos_0 h_0 - cos h)
     (gravity plus the depth-integrated pressure's internal energy, P/H^2 = g cos^2 / 2)."""
     ter = scene.terrain
-    x0 = np.column_stack([rec.profiles[0]["x"], np.zeros(scene.n)])
+    x0 = np.column_stack([profiles[0]["x"], np.zeros(scene.n)])
     d0 = ter.sample(x0)
     Z0 = d0[:, 0]
     c0 = 1.0 / np.sqrt(1.0 + d0[:, 1] ** 2)
-    h0 = rec.profiles[0]["h"]
+    h0 = profiles[0]["h"]
     M = scene.M
     out = []
-    for p in rec.profiles:
+    for p in profiles:
         X = np.column_stack([p["x"], np.zeros_like(p["x"])])
         d = ter.sample(X)
         c = 1.0 / np.sqrt(1.0 + d[:, 1] ** 2)
@@ -112,9 +114,10 @@ def test_property_conservation_and_energy(slope, phi, thick, integrator):
     point mass, as in Ritter's solution, where the front moves at 2 c0 with no drop at all.)"""
     scn = scenario(slope=slope, phi=phi, thick=thick, x=(1.0, 6.0), length=20.0, flat=20.0, radius=5.0,
                    end=4.0, out=0.1, stop=0.0, integrator=integrator, spacing=0.25)
-    scene, rec, res, _ = simulate_scenario(scn)
-    check_conservation_and_sanity(scene, rec, res)
-    rows = energy_bounds(scene, rec)
+    sink = CollectingSink(grids=False)
+    scene, rec, res, _ = simulate_scenario(scn, sink=sink)
+    check_conservation_and_sanity(scene, rec, res, sink.profiles)
+    rows = energy_bounds(scene, sink.profiles)
     peak = max(r[3] for r in rows)
     for t, node, excess, _ in rows:
         assert node <= 0.05, f"t = {t}: a node exceeds the frictionless bound by {node:.3f} m/s"
@@ -129,12 +132,13 @@ def test_mass_below_friction_angle_never_moves():
     2 m block has an edge pressure 40 times larger and slumps at its ends, as it should."""
     scn = scenario(slope=20.0, phi=30.0, thick=0.05, x=(5.0, 15.0), length=30.0, end=2.0, out=0.5,
                    stop=0.0, spacing=0.25, kind="plane")
-    scene, rec, res, _ = simulate_scenario(scn)
+    sink = CollectingSink(grids=False)
+    scene, rec, res, _ = simulate_scenario(scn, sink=sink)
     assert res.t == pytest.approx(2.0)
     disp = float(np.abs(res.particles.x - scene.x).max())
     assert disp < 1e-9, disp
     assert max(r["max_speed"] for r in rec.rows) == 0.0
-    check_conservation_and_sanity(scene, rec, res)
+    check_conservation_and_sanity(scene, rec, res, sink.profiles)
 
 
 def test_friction_margin_premise():

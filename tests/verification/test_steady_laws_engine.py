@@ -32,6 +32,7 @@ import pytest
 
 from engine.api import simulate_scenario
 from engine.config import load_scenario
+from engine.outputs import CollectingSink
 from engine.rheology import LAWS
 
 G = 9.81
@@ -90,9 +91,10 @@ def test_engine_reaches_steady_speed(law):
         "model": {"rheology": rheo, "pore_pressure": {"model": "none"}, "curvature": False},
         "numerics": {"stop_ke_fraction": 0.0},
     })
-    _, rec, _, _ = simulate_scenario(scn)
+    sink = CollectingSink(grids=False)
+    simulate_scenario(scn, sink=sink)
     th = math.radians(slope)
-    for p in rec.profiles:
+    for p in sink.profiles:
         o = np.argsort(p["x"])
         m = o[int(0.4 * o.size):int(0.6 * o.size)]
         assert np.all(np.abs(p["h"][m] - h) < 0.01 * h), (law, p["t"], p["h"][m].min(), p["h"][m].max())

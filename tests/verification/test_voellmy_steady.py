@@ -21,6 +21,7 @@ import pytest
 
 from engine.api import simulate_scenario
 from engine.config import load_scenario
+from engine.outputs import CollectingSink
 
 G = 9.81
 THETA = math.radians(30.0)
@@ -47,9 +48,10 @@ def run():
                   "curvature": False},
         "numerics": {"stop_ke_fraction": 0.0},
     })
-    scene, rec, res, _ = simulate_scenario(scn)
+    sink = CollectingSink(grids=False)
+    simulate_scenario(scn, sink=sink)
     out = []
-    for p in rec.profiles:
+    for p in sink.profiles:
         m = middle(p)
         out.append((p["t"], p["speed"][m], p["h"][m]))
     return out
