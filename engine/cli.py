@@ -77,6 +77,18 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_warmup(args) -> int:
+    """Compile the kernels (or load them from Numba's cache) and print the seconds taken."""
+    import os
+
+    from engine.warmup import warm_up
+
+    print(f"warming up (Numba cache {os.environ.get('NUMBA_CACHE_DIR')})", file=sys.stderr)
+    dt = warm_up(verbose=not args.quiet)
+    print(f"{dt:.2f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="runout", description="Debris-flow runout: two-phase SPH with FD pore pressure.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -90,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check a scenario and its rasters without running")
     v.add_argument("scenario")
     v.set_defaults(func=cmd_validate)
+    w = sub.add_parser("warmup", help="compile the engine's kernels now (prints the seconds taken)")
+    w.add_argument("--quiet", action="store_true", help="print only the total")
+    w.set_defaults(func=cmd_warmup)
     try:
         from service.cli import add_subcommands
     except ImportError:  # the service package is optional for the engine

@@ -25,8 +25,16 @@ def serve(host: str = "127.0.0.1", port: int = 8000, local: bool = False) -> int
     return 0
 
 
-def worker(concurrency: int = 1, loglevel: str = "info", hostname: str | None = None) -> int:
-    """Run a Celery worker consuming the job queue (one job per process of the pool)."""
+def worker(concurrency: int = 1, loglevel: str = "info", hostname: str | None = None, warmup: bool = True) -> int:
+    """Run a Celery worker consuming the job queue (one job per process of the pool).
+
+    Each pool process compiles the engine's kernels when it starts (``engine.warmup``) unless
+    ``warmup`` is false or ``RUNOUT_WARMUP=0``.
+    """
+    import os
+
+    if not warmup:
+        os.environ["RUNOUT_WARMUP"] = "0"  # read by the settings, before they are first built
     from worker.app import app
     from worker.settings import get_settings
 
@@ -58,7 +66,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--concurrency", type=int, default=1, help="jobs run at once by this worker (processes)")
     p.add_argument("--loglevel", default="info")
     p.add_argument("--hostname", default=None, help="worker node name (default celery@<host>)")
-    p.set_defaults(func=lambda a: worker(a.concurrency, a.loglevel, a.hostname))
+    p.add_argument("--no-warmup", action="store_true",
+                   help="do not compile the engine's kernels when a process starts (also RUNOUT_WARMUP=0)")
+    p.set_defaults(func=lambda a: worker(a.concurrency, a.loglevel, a.hostname, not a.no_warmup))
 
     p = subparsers.add_parser("beat", help="run Celery beat (fires schedules)")
     p.add_argument("--loglevel", default="info")

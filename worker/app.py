@@ -45,7 +45,8 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "task_soft_time_limit": settings.max_run_s,  # raises in the task: the job fails cleanly
         "task_time_limit": settings.max_run_s + 60.0,
         "result_expires": 7 * 24 * 3600,
-        "worker_proc_alive_timeout": 30.0,  # pool processes import the engine when they start
+        # pool processes import the engine and compile its kernels (engine.warmup) when they start
+        "worker_proc_alive_timeout": settings.warmup_timeout_s if settings.warmup else 30.0,
         "worker_hijack_root_logger": False,
         "worker_redirect_stdouts": False,
         "beat_scheduler": "celery.beat:Scheduler",  # in memory: the schedules live in Redis

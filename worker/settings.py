@@ -44,6 +44,12 @@ class Settings(BaseSettings):
     local_workers: int = Field(1, gt=0, description="`serve --local`: threads that run jobs in-process.")
     queue: str = Field("runout", description="Celery queue of the jobs.")
     local: bool = Field(False, description="Run jobs in-process on threads, without Redis (`serve --local`).")
+    warmup: bool = Field(True, description="Compile the engine's kernels (engine.warmup) when a worker process starts, "
+                         "before it takes a job; `RUNOUT_WARMUP=0` skips it (the first job then compiles them).")
+    warmup_timeout_s: float = Field(
+        900.0, gt=0,
+        description="How long a starting worker process may take to warm up (s) before Celery replaces it; "
+        "a first start with an empty Numba cache compiles every kernel.")
 
     @property
     def visibility_timeout(self) -> float:

@@ -9,6 +9,8 @@ retried with backoff (``RUNOUT_IO_RETRIES``).
 from __future__ import annotations
 
 import logging
+import os
+import time
 from typing import Any
 
 from celery.signals import worker_process_init
@@ -23,11 +25,25 @@ _OPTS: dict[str, Any] = {"bind": True, "acks_late": True, "reject_on_worker_lost
 
 @worker_process_init.connect
 def _warm_up(**_: Any) -> None:
-    """Load the engine (and Numba's cached kernels) when a pool process starts, not in its first job."""
+    """Load the engine and compile its kernels (or load them from Numba's cache) when a pool
+    process starts, before it takes a job (``engine.warmup``); ``RUNOUT_WARMUP=0`` only imports."""
+    t0 = time.perf_counter()
     try:
         import engine.api  # noqa: F401
     except Exception:  # the first job will report it
         log.exception("could not import the engine")
+        return
+    if not settings_of(app).warmup:
+        log.info("engine imported in %.1f s (warm-up skipped: RUNOUT_WARMUP=0)", time.perf_counter() - t0)
+        return
+    try:
+        from engine.warmup import warm_up
+
+        warm_up()
+    except Exception:  # a failed warm-up must not keep the worker from taking jobs
+        log.exception("engine warm-up failed")
+        return
+    log.info("engine warm-up (pid %d): %.1f s", os.getpid(), time.perf_counter() - t0)
 
 
 def _run(task: Any, job_id: str) -> dict:
