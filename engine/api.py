@@ -296,6 +296,7 @@ def run(scn: Scenario, base_dir: Path | str | None, out_dir: Path | str, progres
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ScenarioError(f"output folder {out_dir} exists and is not empty", field="out")
     t0 = time.perf_counter()
+    made = [d for d in (out_dir.parent, *out_dir.parent.parents) if not d.exists()]  # innermost first
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     sink = None
@@ -318,5 +319,10 @@ def run(scn: Scenario, base_dir: Path | str | None, out_dir: Path | str, progres
             except Exception:  # noqa: BLE001 - the run's own error is the one to report
                 pass
         shutil.rmtree(tmp, ignore_errors=True)
+        for d in made:  # the folders this run created, if still empty
+            try:
+                d.rmdir()
+            except OSError:
+                break
         raise
     return summary

@@ -213,6 +213,7 @@ class SnapshotWriter:
         self.n = 0
         self.dim = None
         self._vars: list[str] = []
+        self._h5: dict = {}  # the variables' HDF5 datasets, written directly (h5netcdf's per-write checks cost more)
         self._nodes = 0
         self._f = h5netcdf.File(self.path, "w")
 
@@ -229,6 +230,7 @@ class SnapshotWriter:
         f.dimensions["x"] = len(xs)
         tv = f.create_variable("time", ("time",), np.float64, chunks=(1024,), fillvalue=np.nan)
         tv.attrs.update({"units": "s", "long_name": "simulated time", "standard_name": "time"})
+        self._h5["time"] = getattr(tv, "_h5ds", tv)
         for name, vals in (("x", xs), ("y", ys)):
             v = f.create_variable(name, (name,), np.float64, data=np.asarray(vals, np.float64), fillvalue=np.nan)
             v.attrs.update({"units": "m", "standard_name": f"projection_{name}_coordinate"})
@@ -240,6 +242,7 @@ class SnapshotWriter:
                               compression_opts=self.level, shuffle=True)
         v.attrs.update(attrs)
         self._vars.append(name)
+        self._h5[name] = getattr(v, "_h5ds", v)
 
     def _create(self, grids: dict, profile: dict | None) -> None:
         for k, (long, unit) in GRID_VARS.items():
@@ -272,11 +275,10 @@ class SnapshotWriter:
     def frame(self, t: float, grids: dict, profile: dict | None = None) -> None:
         if self.n == 0:
             self._create(grids, profile)
-        f = self._f
         i = self.n
-        f.resize_dimension("time", i + 1)
-        f.variables["time"][i] = t
-        v = f.variables
+        self._f.resize_dimension("time", i + 1)
+        v = self._h5
+        v["time"][i] = t
         for k in self._vars:
             if k in grids:
                 v[k][i] = np.asarray(grids[k], np.float32)

@@ -229,3 +229,7 @@ def test_failed_run_leaves_nothing(tmp_path, monkeypatch, spy):
     with pytest.raises(RuntimeError, match="stop here"):
         api.run(_scn("2d-entrainment"), None, tmp_path / "out")
     assert list(tmp_path.iterdir()) == []
+    calls.clear()
+    with pytest.raises(RuntimeError, match="stop here"):  # nor the parent folders it made
+        api.run(_scn("2d-entrainment"), None, tmp_path / "new" / "deeper" / "out")
+    assert list(tmp_path.iterdir()) == []
