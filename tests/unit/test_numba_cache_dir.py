@@ -41,12 +41,15 @@ def _cache_files(folder: Path) -> list[Path]:
 
 
 def test_default_is_xdg_cache_home(tmp_path):
+    package = ROOT / "engine"
+    before = {(p, p.stat().st_mtime_ns) for p in _cache_files(package)}  # left by older versions
     out, _ = _probe({"XDG_CACHE_HOME": str(tmp_path / "xdg")})
     want = tmp_path / "xdg" / "runout" / "numba"
     assert Path(out["env"]) == want and Path(out["config"]) == want
     files = _cache_files(want)
     assert any("kernels" in p.name for p in files), files
-    assert not _cache_files(Path(out["package"])), "cache files written into the package"
+    after = {(p, p.stat().st_mtime_ns) for p in _cache_files(Path(out["package"]))}
+    assert after <= before, f"cache files written into the package: {sorted(after - before)[:3]}"
 
 
 def test_numba_cache_dir_is_honoured(tmp_path):
