@@ -49,9 +49,9 @@ def cmd_run(args) -> int:
             import shutil
 
             shutil.rmtree(out)
-        info = api.inspect(scn, path.parent)
         show = sys.stderr.isatty() and not args.quiet
         if show:
+            info = api.inspect(scn, path.parent)  # the particle count for the bar
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
             cols = [TextColumn("[bold]{task.description}"), BarColumn(),

@@ -142,20 +142,11 @@ def fill_real(v, M, hsm, Hsum_lag, active, n, V, MM, HS, INV, ACT):
         INV[i] = M[i] / Hsum_lag[i] if Hsum_lag[i] > 0.0 else 0.0
 
 
-@njit(cache=True)
-def copy_ghosts_many(src, n, arrays):
-    """a[n + g] = a[src[g]] for every array a of the tuple (float64 arrays)."""
-    for k in range(len(arrays)):
-        a = arrays[k]
-        for g in range(src.shape[0]):
-            a[n + g] = a[src[g]]
-
-
-@njit(cache=True)
-def copy_ghosts(src, n, a):
-    """a[n + g] = a[src[g]] (a ghost carries its node's value)."""
-    for g in range(src.shape[0]):
-        a[n + g] = a[src[g]]
+def copy_ghosts(src, n, *arrays):
+    """a[n + g] = a[src[g]] for each array (a ghost carries its node's values)."""
+    ng = src.shape[0]
+    for a in arrays:
+        np.take(a, src, out=a[n:n + ng], mode="clip")  # clip: unbuffered, the indices are valid
 
 
 @njit(cache=True, fastmath=True)
@@ -209,6 +200,7 @@ class Rhs:
             self.cw = np.zeros(n)
             self.coef = np.zeros(n)
             self.gradn = np.zeros((n, 2))
+            self.tmp2 = np.zeros((n, 2))
 
 
 class Scratch:
@@ -311,7 +303,7 @@ class Mixture:
             X = nl.X
             X[:n] = x
             mirror_ghosts(x, v, P.hsm, n, nl.src, nl.wid, self.walls, self.sup, X, s.V, s.ACT)
-            copy_ghosts_many(nl.src, n, (s.M, s.HS, s.INV))
+            copy_ghosts(nl.src, n, s.M, s.HS, s.INV)
             return X
         return x
 
@@ -328,7 +320,8 @@ class Mixture:
                          s.zeros, phys.rho_w, self.drained,
                          out.gp, out.fg, out.f, out.hn, out.cos, out.speed, out.grad, out.gn, out.drained)
         s.Hall[:n] = out.H
-        copy_ghosts(nl.src, n, s.Hall)
+        if nl.ng:
+            copy_ghosts(nl.src, n, s.Hall)
         wave_speed(out.gp, s.Hall, n, nl.src, s.GP, s.CW)
         sph.pressure_forces(s.V, s.M, s.Hall, s.HS, s.GP, s.CW, s.ACT, n, num.alpha, nl.off, s.cnt,
                             s.pj, s.pdx, s.pdy, s.pdw, out.accp, out.dHdt, out.vrel)
@@ -355,8 +348,7 @@ class TwoPhase(Mixture):
         s.PH[:n] = P.phase
         s.PB[:n] = P.pb
         if nl.ng:
-            copy_ghosts(nl.src, n, s.PB)
-            copy_ghosts(nl.src, n, s.PH)
+            copy_ghosts(nl.src, n, s.PB, s.PH)
         twophase.depth2(X, s.V, s.M, s.INV, s.HS, s.PH, s.PB, s.ACT, n, num.kernel_id, num.dim, num.shepard,
                         num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pb_oth,
                         s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
@@ -375,20 +367,18 @@ class TwoPhase(Mixture):
         s.NA[:n] = out.na
         s.CW[:n] = out.cw
         if nl.ng:
-            copy_ghosts_many(nl.src, n, (s.Hall, s.PD, s.NA, s.CW))
+            copy_ghosts(nl.src, n, s.Hall, s.PD, s.NA, s.CW)
         twophase.forces2(s.V, s.M, s.Hall, s.HS, s.PD, s.NA, s.ACT, n, num.alpha, s.CW, nl.off, s.cnt,
                          s.pj, s.pdx, s.pdy, s.pdw, out.accp, out.dHdt, out.vrel, out.gradn)
-        add_interface(out.accp, out.coef, out.gradn)
+        add_interface(out.accp, out.coef, out.gradn, out.tmp2)
         combine(out.accp, out.fg, out.grad, P.active, num.dim, out.a)
         return out
 
 
-@njit(cache=True, fastmath=True)
-def add_interface(accp, coef, gradn):
+def add_interface(accp, coef, gradn, tmp):
     """The interface term (1/2 rho_w g_p h^2 + dp_w h) grad(n_a) / (rho_a h_a)."""
-    for i in range(accp.shape[0]):
-        accp[i, 0] += coef[i] * gradn[i, 0]
-        accp[i, 1] += coef[i] * gradn[i, 1]
+    np.multiply(coef[:, None], gradn, out=tmp)
+    accp += tmp
 
 
 def model_for(P, terrain, walls, phys, num):

@@ -81,12 +81,21 @@ def test_lists_are_kept_and_equal_rebuilding_every_evaluation():
     assert np.abs(kept.particles.v - fresh.particles.v).max() < 1e-9
 
 
-@pytest.mark.parametrize("dim", [1, 2])
+@pytest.mark.parametrize("dim", [1, 2, "two-phase with walls"])
 def test_an_evaluation_allocates_no_array(dim):
     """Once prepared, ``model.evaluate`` with the list kept allocates no numpy array: the
     numpy allocations traced over 20 evaluations stay below 4 KiB (the tracemalloc domain
-    of numpy's data buffers)."""
+    of numpy's data buffers). Cases: 1D and 2D one phase, 1D two phases between end walls
+    (ghosts)."""
     d = _slope()
+    if dim == "two-phase with walls":
+        d["terrain"]["end_walls"] = True
+        d["release"] = {"box": {"x": [0.0, 30.0], "thickness": 1.0}, "solid_fraction": 0.6}
+        d["material"] = {"rho_s": 2500.0, "rho_w": 1000.0}
+        d["model"] = {"phases": 2, "rheology": {"law": "voellmy", "phi_deg": 20.0, "xi": 500.0},
+                      "fluid_rheology": {"law": "newtonian", "mu": 1e-3},
+                      "interaction": {"law": "anderson_jackson", "V_T": 1e-3, "m": 1.0},
+                      "pore_pressure": {"model": "none"}}
     if dim == 2:
         d["scenario"]["dimension"] = 2
         d["terrain"]["width"] = 40.0
