@@ -1,12 +1,17 @@
 """Accuracy against cost of the fidelity presets and integrators (a benchmark, not a test).
 
     python benchmarks/bench_fidelity.py [--out benchmarks/results/fidelity.json]
+        [--presets screening standard high] [--integrators euler heun rk4] [--time-step RULE ...]
 
 Case: the Ritter dry-bed dam break (1D, h0 = 1 m, frictionless, t = 1 s). For each preset
 (screening, standard, high) and each integrator at the standard spacing, reports the L1 depth
 error against h = (2 c0 - (x - x0)/t)^2 / (9 g), the error of the depth-0.01 m front against
 its closed form x0 + (2 c0 - 3 sqrt(g 0.01)) t, the number of right-hand-side evaluations,
 particle-evaluations and wall time, as JSON with the machine and thread count.
+
+``--time-step RULE ...`` repeats the table for each time-step rule given (e.g. ``lagrangian
+thesis``) when the scenario schema has ``numerics.time_step``; without that field only the
+current rule is measured, and the output says so.
 """
 
 from __future__ import annotations
@@ -24,13 +29,15 @@ G, H0, X0, T = 9.81, 1.0, 10.0, 1.0
 C0 = math.sqrt(G * H0)
 
 
-def ritter(fidelity: str, integrator: str | None = None) -> dict:
+def ritter(fidelity: str, integrator: str | None = None, time_step: str | None = None) -> dict:
     from engine.api import simulate_scenario
     from engine.config import load_scenario
 
     num = {"fidelity": fidelity, "stop_ke_fraction": 0.0}
     if integrator:
         num["integrator"] = integrator
+    if time_step:
+        num["time_step"] = time_step
     scn = load_scenario({
         "scenario": {"end_time": T, "output_interval": T / 2, "dimension": 1},
         "terrain": {"kind": "plane", "slope_deg": 0.0, "length": 30.0, "cell": 0.01, "end_walls": True},
@@ -53,7 +60,7 @@ def ritter(fidelity: str, integrator: str | None = None) -> dict:
     k = int(np.nonzero(d >= hf)[0].max())
     xf = xs[k] + (scene.terrain.dx * (d[k] - hf) / (d[k] - d[k + 1]) if d[k] > d[k + 1] else 0.0)
     xe = X0 + (2 * C0 - 3 * math.sqrt(G * hf)) * T
-    return {"fidelity": fidelity, "integrator": scn.numerics.resolved(1)["integrator"],
+    return {"fidelity": fidelity, "time_step": time_step or "current", "integrator": scn.numerics.resolved(1)["integrator"],
             "cfl": scn.numerics.resolved(1)["cfl"], "n_particles": int(res.particles.n),
             "spacing_m": scene.spacing, "l1_depth_error": l1, "front_error": abs(xf - xe) / (xe - X0),
             "n_steps": res.n_steps, "n_rhs": res.n_rhs, "particle_evals": int(res.particles.n * res.n_rhs),
@@ -63,17 +70,38 @@ def ritter(fidelity: str, integrator: str | None = None) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=None)
+    ap.add_argument("--presets", nargs="*", choices=["screening", "standard", "high"],
+                    default=["screening", "standard", "high"])
+    ap.add_argument("--integrators", nargs="*", choices=["euler", "heun", "rk4"], default=["euler", "heun", "rk4"],
+                    help="integrators compared at the standard preset (none: skip)")
+    ap.add_argument("--time-step", nargs="+", default=None, metavar="RULE",
+                    help="time-step rules (numerics.time_step) to compare, if the schema has that field")
     a = ap.parse_args(argv)
     import numba
 
-    ritter("screening")  # compile
-    rows = [ritter(f) for f in ("screening", "standard", "high")]
-    rows += [ritter("standard", i) for i in ("euler", "heun", "rk4")]
+    from engine.config import NumericsSection
+
+    has_rule = "time_step" in NumericsSection.model_fields
+    note = None
+    rules: list[str | None] = [None]
+    if a.time_step and has_rule:
+        rules = list(a.time_step)
+    elif a.time_step:
+        note = "numerics.time_step is not in this scenario schema: only the current rule was measured"
+        print(note, file=sys.stderr)
+    rows = []
+    for rule in rules:
+        ritter("screening", time_step=rule)  # compile
+        rows += [ritter(f, time_step=rule) for f in a.presets]
+        rows += [ritter("standard", i, time_step=rule) for i in a.integrators]
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     from benchmarks.bench_rhs import machine
 
     res = {"machine": {**machine(), "threads": numba.get_num_threads()},
-           "case": "Ritter dam break, 1D, h0 = 1 m, t = 1 s", "results": rows}
+           "case": "Ritter dam break, 1D, h0 = 1 m, t = 1 s",
+           "time_step_rules": [r or "current" for r in rules], "results": rows}
+    if note:
+        res["note"] = note
     txt = json.dumps(res, indent=2)
     print(txt)
     if a.out:
