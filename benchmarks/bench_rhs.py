@@ -38,11 +38,15 @@ def _cpu_model() -> str:
 
 
 def machine() -> dict:
-    """The machine a benchmark ran on (CPU model, cores, Python, Numba and its thread cap)."""
+    """The machine a benchmark ran on (CPU model, cores, Python, Numba and its thread cap), the
+    threading settings given in the environment and the 1-minute load average at the call."""
     import numba
 
+    env = {k: os.environ[k] for k in ("NUMBA_THREADING_LAYER", "OMP_WAIT_POLICY", "OMP_NUM_THREADS")
+           if k in os.environ}
     return {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
-            "numba": numba.__version__, "numba_max_threads": numba.config.NUMBA_NUM_THREADS}
+            "numba": numba.__version__, "numba_max_threads": numba.config.NUMBA_NUM_THREADS,
+            "threading_env": env, "load_avg_1m": os.getloadavg()[0]}
 
 
 def setup(n: int):
