@@ -212,7 +212,7 @@ def bench_case(a, py, case: Path, work: Path, mu: float, xi: float) -> dict:
         "fidelity": a.fidelity, "engine_args": a.engine_args,
         "n_particles": eng_res["n_particles"], "n_steps": eng_res["n_steps"],
         "n_rhs_evaluations": eng_res["n_rhs_evaluations"], "sim_time_s": eng_res["sim_time_s"],
-        "stopped_at_s": eng_res["stopped_at_s"], "in_process_wall_s": eng_res["wall_s"],
+        "stopped_at_s": eng_res["stopped_at_s"], "in_process_wall_s_last_run": eng_res["wall_s"],
         "spacing_m": eng_res["spacing_m"], "integrator": eng_res["model"]["integrator"],
         "summary_runout_m": eng_res["runout_m"],
         "summary_runout_note": "the summary's own runout, from the downslope edge of the release",
