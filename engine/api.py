@@ -285,8 +285,9 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
     if "phases" in summary:
         extra = {f"{k} front": ([r["t"] for r in rec.rows], [r[f"{k}_front_distance"] for r in rec.rows])
                  for k in ("solid", "fluid")}
-    io.write_quicklook(folder / "quicklook.png", ter, dep, ft, fx,
-                       f"{scn.scenario.name}: deposit, runout {summary['runout_m'] or 0:.1f} m", extra)
+    if scn.report.quicklook:
+        io.write_quicklook(folder / "quicklook.png", ter, dep, ft, fx,
+                           f"{scn.scenario.name}: deposit, runout {summary['runout_m'] or 0:.1f} m", extra)
     (folder / "summary.json").write_text(json.dumps(summary, indent=2))
 
 

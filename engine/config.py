@@ -247,6 +247,7 @@ class NumericsSection(_Strict):
 class ReportSection(_Strict):
     runout_origin: tuple[float, float] | None = Field(None, description="Origin of the runout distance (m); default: the downslope edge of the release.")
     front_threshold: float = Field(0.01, gt=0.0, description="Depth above which a point counts as reached / deposited (m).")
+    quicklook: bool = Field(True, description="Write quicklook.png (deposit over hillshade, front against time). false saves the plotting library's start (~0.6 s a run), e.g. for ensemble members.")
     snapshots: bool = Field(True, description="Write snapshots.nc (the gridded depth, speed and pore pressure of every output time, streamed to disk during the run; 1D runs add the node profiles). false: no snapshots.nc, every other product is written; the output cost then does not grow with the number of output times.")
 
 

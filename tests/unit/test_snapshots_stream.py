@@ -212,6 +212,15 @@ def test_report_snapshots_false_writes_everything_else(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary folder left
 
 
+def test_report_quicklook_false_writes_everything_else(tmp_path):
+    scn = _scn("2d-entrainment", quicklook=False)
+    assert scn.report.quicklook is False and _scn("2d-entrainment").report.quicklook is True
+    api.run(scn, None, tmp_path / "out")
+    files = {p.name for p in (tmp_path / "out").iterdir()}
+    assert "quicklook.png" not in files
+    assert set(PRODUCTS) - {"quicklook.png"} <= files
+
+
 def test_failed_run_leaves_nothing(tmp_path, monkeypatch, spy):
     """The temporary folder (holding the half-written snapshots.nc) is removed on failure."""
     calls = []
