@@ -290,6 +290,14 @@ class Mixture:
         P.H[:] = rhs.H
         self.Hsum_lag[:] = rhs.Hsum
 
+    def _terrain(self, P, x, v, pb, buoy, out: Rhs):
+        """Slope, curvature, normal gravity and basal friction at (x, v) over out.H."""
+        ter, phys = self.terrain, self.phys
+        terrain_friction(ter.derivs, ter.x0, ter.y0, ter.dx, ter.dy, x, v, out.H, pb, P.active,
+                         phys.g, phys.curvature, self.law_ids, self.params2, self.rho_f, self.phase,
+                         buoy, phys.rho_w, self.drained,
+                         out.gp, out.fg, out.f, out.hn, out.cos, out.speed, out.grad, out.gn, out.drained)
+
     def _neighbours(self, P, x, v):
         s = self.scratch
         nl = self.nl
@@ -308,17 +316,14 @@ class Mixture:
         return x
 
     def evaluate(self, P, x, v, out: Rhs):
-        num, phys, ter = self.num, self.phys, self.terrain
+        num = self.num
         s = self.scratch
         nl = self.nl
         n = P.n
         X = self._neighbours(P, x, v)
         sph.depth(X, s.M, s.INV, s.HS, s.ACT, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
                   nl.off, nl.nbr, out.H, out.Hsum, s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
-        terrain_friction(ter.derivs, ter.x0, ter.y0, ter.dx, ter.dy, x, v, out.H, P.pb, P.active,
-                         phys.g, phys.curvature, self.law_ids, self.params2, self.rho_f, self.phase,
-                         s.zeros, phys.rho_w, self.drained,
-                         out.gp, out.fg, out.f, out.hn, out.cos, out.speed, out.grad, out.gn, out.drained)
+        self._terrain(P, x, v, P.pb, s.zeros, out)
         s.Hall[:n] = out.H
         if nl.ng:
             copy_ghosts(nl.src, n, s.Hall)
@@ -340,7 +345,7 @@ class TwoPhase(Mixture):
         self.solid = (P.phase == 0).astype(np.float64)
 
     def evaluate(self, P, x, v, out: Rhs):
-        num, phys, ter = self.num, self.phys, self.terrain
+        num, phys = self.num, self.phys
         s = self.scratch
         nl = self.nl
         n = P.n
@@ -356,10 +361,7 @@ class TwoPhase(Mixture):
                          out.buoy, out.na)
         # the grain contacts of a solid node see its pore pressure; a fluid node none
         np.multiply(out.dp, self.solid, out=out.pbs)
-        terrain_friction(ter.derivs, ter.x0, ter.y0, ter.dx, ter.dy, x, v, out.H, out.pbs, P.active,
-                         phys.g, phys.curvature, self.law_ids, self.params2, self.rho_f, P.phase,
-                         out.buoy, phys.rho_w, self.drained,
-                         out.gp, out.fg, out.f, out.hn, out.cos, out.speed, out.grad, out.gn, out.drained)
+        self._terrain(P, x, v, out.pbs, out.buoy, out)
         twophase.pressure2(out.H, out.hmix, out.por, out.dp, P.phase, out.gp, phys.rho_s, phys.rho_w, n,
                            out.Pd, out.cw, out.coef)
         s.Hall[:n] = out.H
