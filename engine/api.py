@@ -180,9 +180,11 @@ def make_entrainment(scn: Scenario, scene: Scene):
 def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) -> dict:
     runout, fx = rec.runout()
     P = res.particles
-    v0 = float(scene.M.sum())
+    # every node from the start (two phases: solid, pore water and free water alike)
+    v0 = res.volume_initial if res.volume_initial > 0 else float(scene.M.sum())
     vf = float(P.M[P.active].sum())
-    v_er = rec.erosion.volume_eroded if getattr(rec, "erosion", None) is not None else 0.0
+    ero = getattr(rec, "erosion", None)
+    v_er = ero.volume_eroded if ero is not None else 0.0
     err = (vf + res.volume_left_domain - v0 - v_er) / v0
     front = [{"t": r["t"], "x": r["front_distance"], "speed": r["front_speed"]} for r in rec.rows]
     out = {
@@ -220,11 +222,19 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
         out["phases"] = {}
         for name, ph in (("solid", 0), ("fluid", 1)):
             ro, fxp = rec.runout(f"{name}_depth")
+            p0 = res.volume_initial_phase[ph]
+            pf = float(P.M[P.active & (P.phase == ph)].sum())
+            p_left = res.volume_left_phase[ph]
+            p_er = ero.volume_added_phase[ph] if ero is not None else 0.0
             out["phases"][name] = {
                 "runout_m": ro,
                 "front_x_max": float(np.nanmax([r[f"{name}_front_x"] for r in rec.rows])),
-                "volume_m3": float(P.M[P.active & (P.phase == ph)].sum()),
-                "volume_initial_m3": float(P.M[P.phase == ph].sum()),
+                "volume_m3": pf,
+                "volume_final_m3": pf,
+                "volume_initial_m3": p0,
+                "volume_left_domain_m3": p_left,
+                "volume_entrained_m3": p_er,
+                "mass_balance_error": (pf + p_left - p0 - p_er) / p0 if p0 > 0 else 0.0,
                 "front": [{"t": r["t"], "x": r[f"{name}_front_distance"]} for r in rec.rows],
             }
     return _clean(out)

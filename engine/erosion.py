@@ -79,6 +79,7 @@ class Entrainment:
         if terrain.z.shape[0] == 1:
             self.cell_area = terrain.dx  # 1D: volume per unit width
         self.volume_eroded = 0.0
+        self.volume_added_phase = [0.0, 0.0]  # what joined the solid (or mixture) and fluid nodes
         self.bed_porosity = bed_porosity  # two-phase: the pore water of the bed joins the fluid nodes
 
     @property
@@ -109,6 +110,11 @@ class Entrainment:
         if P.phase is not None and self.bed_porosity > 0:
             dM = _split_two_phase(P, ter, dv, cell, ny * nx, self.bed_porosity)
         Mn = P.M + dM
+        if P.phase is None:
+            self.volume_added_phase[0] += float(dM.sum())
+        else:
+            for ph in (0, 1):
+                self.volume_added_phase[ph] += float(dM[P.phase == ph].sum())
         P.v = P.v * (P.M / Mn)[:, None]  # entrained material joins at rest
         P.M = Mn
         P.H = P.H + dM / np.maximum(area, 1e-300)

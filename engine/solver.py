@@ -144,6 +144,9 @@ class RunResult:
     stop_reason: str = "end_time"
     n_neighbour_builds: int = 0
     threads: int = 1
+    volume_initial: float = 0.0  # every node at t = 0: the release, both phases, free water
+    volume_initial_phase: tuple = (0.0, 0.0)  # (solid or mixture, fluid)
+    volume_left_phase: tuple = (0.0, 0.0)
 
 
 # Below this many nodes a run uses one thread: a parallel region costs a few microseconds on
@@ -242,6 +245,7 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
 
 
 def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output, progress, erosion):
+    v_init = _phase_volumes(P, np.ones(P.n, np.bool_))
     walls = np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, 4)
     terrain = erosion.terrain if erosion is not None else terrain
     model = model_for(P, terrain, walls, phys, num)
@@ -286,7 +290,16 @@ def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output
     out = next(s for s in steps if isinstance(s, LeaveDomain))
     return RunResult(P, t, n_steps, n_rhs, t if reason in ("stopped", "at_rest") else None,
                      time.perf_counter() - wall0, out.volume_out, observe.peak_ke, observe.history,
-                     stop_reason=reason, n_neighbour_builds=model.nl.n_builds)
+                     stop_reason=reason, n_neighbour_builds=model.nl.n_builds,
+                     volume_initial=sum(v_init), volume_initial_phase=v_init,
+                     volume_left_phase=tuple(out.volume_out_phase))
+
+
+def _phase_volumes(P: Particles, mask: np.ndarray) -> tuple:
+    """(volume of phase 0, of phase 1) of the nodes in mask (one phase: all in the first)."""
+    if P.phase is None:
+        return (float(P.M[mask].sum()), 0.0)
+    return (float(P.M[mask & (P.phase == 0)].sum()), float(P.M[mask & (P.phase == 1)].sum()))
 
 
 # Runs of at least this many nodes are sorted by neighbour-list cell whenever the list is

@@ -217,12 +217,18 @@ class LeaveDomain:
     def __init__(self, terrain):
         self.terrain = terrain
         self.volume_out = 0.0
+        self.volume_out_phase = [0.0, 0.0]  # (solid or mixture, fluid)
 
     def __call__(self, P, rhs0, inc, dt):
         inside = self.terrain.inside(P.x)
         gone = P.active & ~inside
         if gone.any():
             self.volume_out += float(P.M[gone].sum())
+            if P.phase is None:
+                self.volume_out_phase[0] += float(P.M[gone].sum())
+            else:
+                for ph in (0, 1):
+                    self.volume_out_phase[ph] += float(P.M[gone & (P.phase == ph)].sum())
             P.active = P.active & inside
             P.v[gone] = 0.0
 
