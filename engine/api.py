@@ -21,6 +21,7 @@ import numpy as np
 from engine import io
 from engine.config import Scenario, c_v_of, canonical_json, load_scenario  # noqa: F401 - re-export
 from engine.errors import ScenarioError
+from engine.fd_column import INIT_PROFILES
 from engine.kernels import KERNELS, lattice_sum
 from engine.outputs import Recorder
 from engine.rheology import LAWS, pack_params
@@ -70,7 +71,8 @@ def prepare(scn: Scenario, scene: Scene):
     scheme = {"ftcs": 0, "theta": 1, "cn": 1, "auto": 2}[pp.scheme]
     phys = Physics(g=mat.g, rho=rho, rho_b=rho_b, rho_w=mat.rho_w, law_id=law.law_id, law_params=params,
                    curvature=scn.model.curvature, pore_model=choice["pore_pressure"], c_v=c_v, E_m=E_m,
-                   nz=pp.nz, fd_scheme=scheme, fd_theta=pp.theta, drained=scene.drained)
+                   nz=pp.nz, fd_scheme=scheme, fd_theta=pp.theta, drained=scene.drained,
+                   fd_init=INIT_PROFILES[pp.initial_profile])
     res = scn.numerics.resolved(dim)
     nm = scn.numerics
     num = Numerics(dim=dim, kernel_id=KERNELS[nm.kernel], integrator=res["integrator"], cfl=res["cfl"],

@@ -137,6 +137,7 @@ class PorePressureSection(_Strict):
     nz: int = Field(20, ge=3, le=400, description="FD points through the depth (SPH-FD), >= 3.")
     scheme: Literal["ftcs", "theta", "cn", "auto"] = Field("auto", description="FD time scheme; auto = FTCS within its bound, else theta.")
     theta: float = Field(0.5, ge=0.5, le=1.0, description="theta of the theta scheme (0.5 = Crank-Nicolson).")
+    initial_profile: Literal["linear", "cosine", "uniform"] = Field("cosine", description="Initial excess pore pressure through the depth of the FD columns: cosine (the quarter-cosine model's own shape, eq. 4.56; the default for now), linear p_rel rho' g (h - z) (the same p_rel at every depth, thesis Figure 5-12a) or uniform (the basal value below a drained surface). The cosine model always uses its cosine.")
 
 
 def _check_entry(registry: dict, v: dict, kind: str) -> dict:

@@ -305,3 +305,24 @@ def init_profile(pb, nz, out):
         for k in range(nz - 1):
             out[i, k] = pb[i] * math.cos(0.5 * math.pi * k * dz)
         out[i, nz - 1] = 0.0
+
+
+INIT_PROFILES = {"linear": 0, "cosine": 1, "uniform": 2}
+
+
+@njit(cache=True)
+def init_column(pb, nz, kind, out):
+    """The initial excess pore pressure through the depth from its basal value ``pb``:
+    ``kind`` 0 linear ``pb (1 - zeta)`` (the excess ``p_rel rho' g (h - z)`` of a mixture
+    liquefied to the same p_rel at every depth, thesis Figure 5-12a), 1 the quarter cosine
+    ``pb cos(pi zeta / 2)`` (eq. 4.56-4.57, the cosine model's own shape), 2 uniform ``pb``
+    below a drained surface (Terzaghi's classical start). The surface value is 0 in all three."""
+    if kind == 1:
+        init_profile(pb, nz, out)
+        return
+    dz = 1.0 / (nz - 1)
+    for i in range(pb.shape[0]):
+        for k in range(nz - 1):
+            out[i, k] = pb[i] * (1.0 - k * dz) if kind == 0 else pb[i]
+        out[i, nz - 1] = 0.0
+

@@ -43,6 +43,7 @@ class Physics:
     nz: int = 20
     fd_scheme: int = 2
     fd_theta: float = 0.5
+    fd_init: int = 0  # initial profile of the FD columns: 0 linear, 1 cosine, 2 uniform
     drained: np.ndarray | None = None  # permeable-zone raster (ny, nx) of 0/1 on the terrain grid
     # two-phase (phase 0 = solid, 1 = fluid); for one phase only row 0 is used
     law_ids: np.ndarray | None = None  # (2,) basal law id per phase

@@ -146,7 +146,7 @@ class FdPore:
         n = P.n
         if P.p is None:
             P.p = np.zeros((n, phys.nz))
-            fd_column.init_profile(P.pb, phys.nz, P.p)
+            fd_column.init_column(P.pb, phys.nz, phys.fd_init, P.p)
         self.out = np.empty_like(P.p)
         self.cv = np.full(n, phys.c_v)
         self.Em = np.full(n, phys.E_m)

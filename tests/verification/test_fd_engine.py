@@ -13,8 +13,10 @@ from engine.scene import build_scene
 from engine.solver import simulate
 
 
-def _layer(model, permeable=None, c_v=0.05, end=3.0, nz=41, h=1.0):
-    """A static 1D layer 20 m long held by end walls on flat ground (it cannot flow)."""
+def _layer(model, permeable=None, c_v=0.05, end=3.0, nz=41, h=1.0, initial="cosine"):
+    """A static 1D layer 20 m long held by end walls on flat ground (it cannot flow); the FD
+    columns start from the quarter cosine here (the comparisons below are with the cosine
+    model; tests/verification/test_fd_initial_profile.py covers the linear default)."""
     zones = {}
     if permeable is not None:
         zones["permeable"] = [{"x": permeable, "y": [-1.0, 1.0]}]
@@ -25,7 +27,8 @@ def _layer(model, permeable=None, c_v=0.05, end=3.0, nz=41, h=1.0):
         "zones": zones,
         "material": {"rho_s": 2750.0, "rho_w": 1000.0},
         "model": {"phases": 1, "rheology": {"law": "frictional", "phi_deg": 30.0},
-                  "pore_pressure": {"model": model, "c_v": c_v, "k_v": 1e6, "nz": nz}},
+                  "pore_pressure": {"model": model, "c_v": c_v, "k_v": 1e6, "nz": nz,
+                                    "initial_profile": initial}},
         "numerics": {"spacing": 0.5, "stop_ke_fraction": 0.0},
     })
 
