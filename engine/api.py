@@ -39,9 +39,26 @@ def inspect(scn: Scenario, base_dir: Path | str | None = None) -> dict:
     """Validate the scenario's rasters and geometry without running; counts for limits."""
     scene = build_scene(scn, base_dir)
     model = _model_choice(scn, scene)
+    saturated, stress = basal_stress(scn, model["phases"])
     return {"n_particles": int(scene.n), "n_cells": int(scene.terrain.z.size), "crs": scene.terrain.crs,
             "dimension": scn.scenario.dimension, "spacing_m": scene.spacing,
-            "volume_m3": float(scene.M.sum()), "model": model}
+            "volume_m3": float(scene.M.sum()), "model": model,
+            "material": {"saturated": saturated, "basal_stress": stress}}
+
+
+def basal_stress(scn: Scenario, phases: int = 1) -> tuple[bool, str]:
+    """(saturated, the normal stress the basal laws act on): a saturated mixture's grain
+    contacts carry the buoyant weight rho' = rho - rho_w (thesis eq. 2.101), so a given mu
+    means about half the friction it means on the total stress (RAMMS, AvaFrame); a dry
+    material (``solid_fraction = 1`` or ``material.saturated = false``) carries the total."""
+    mat, r = scn.material, scn.release
+    n = 1.0 - r.solid_fraction
+    saturated = mat.saturated if mat.saturated is not None else (n > 0 and mat.rho_w > 0)
+    if phases == 2:
+        return True, "effective (two phases: the grain contacts carry (rho_s - rho_w) g h_s minus the excess pore pressure)"
+    if saturated:
+        return True, "effective (saturated: rho' = rho - rho_w)"
+    return False, "total"
 
 
 def _model_choice(scn: Scenario, scene: Scene) -> dict:
@@ -219,6 +236,7 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
                   "dimension": scn.scenario.dimension},
         "front": front,
         "warnings": list(getattr(scene, "warnings", [])),
+        "basal_stress": basal_stress(scn, choice["phases"])[1],
     }
     if P.phase is not None:
         out["phases"] = {}

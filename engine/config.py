@@ -107,8 +107,8 @@ class Wall(_Strict):
 
 
 class ZonesSection(_Strict):
-    permeable: str | list[Box] | None = Field(None, description="Where the base drains: a raster (non-zero = permeable) or boxes.")
-    erodible_depth: str | list[Box] | None = Field(None, description="Erodible bed depth (m): a raster or boxes (thickness = depth).")
+    permeable: str | list[Box] | float | None = Field(None, description="Where the base drains: a raster (non-zero = permeable), boxes, or a number (non-zero: the whole DTM drains).")
+    erodible_depth: str | list[Box] | float | None = Field(None, description="Erodible bed depth (m): a raster, boxes (thickness = depth), or a number >= 0 (uniform over the DTM).")
     walls: list[Wall] = Field(default_factory=list, description="Straight wall segments (1D: from[0] is the wall's x).")
     obstacles: list[Box] = Field(default_factory=list, description="Plates or sills raising the terrain: boxes whose thickness is the height (m).")
 

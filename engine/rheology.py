@@ -58,11 +58,11 @@ class FrictionalParams(LawParams):
 
     law: Literal["frictional"] = "frictional"
     phi_deg: float | None = Field(
-        None, gt=0.0, lt=90.0,
-        description="phi_B: basal friction angle (deg), 0 < phi < 90; eq. 2.101. Give phi_deg or mu.",
+        None, ge=0.0, lt=90.0,
+        description="phi_B: basal friction angle (deg), 0 <= phi < 90 (0: frictionless); eq. 2.101. Give phi_deg or mu.",
     )
     mu: float | None = Field(
-        None, gt=0.0, lt=10.0, description="tan(phi_B): basal friction coefficient (-); eq. 2.101."
+        None, ge=0.0, lt=10.0, description="tan(phi_B): basal friction coefficient (-), >= 0 (0: frictionless); eq. 2.101."
     )
 
     @model_validator(mode="after")

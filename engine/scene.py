@@ -75,6 +75,10 @@ def _boxes_grid(boxes: list[Box], ter: Terrain, dim: int) -> np.ndarray:
 def _zone(value, ter: Terrain, base, field: str, dim: int) -> np.ndarray | None:
     if value is None:
         return None
+    if isinstance(value, (int, float)):
+        if not np.isfinite(value):
+            raise ScenarioError("must be a finite number", field=field)
+        return np.full(ter.z.shape, float(value))  # uniform over the DTM
     if isinstance(value, str):
         g = io.read_to_grid(_path(base, value), ter, field, resampling="nearest")
         if not (g != 0).any():
