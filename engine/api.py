@@ -235,7 +235,8 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
         "model": {**choice, "rheology": scn.model.rheology["law"], "integrator": prepare_integrator(scn),
                   "dimension": scn.scenario.dimension},
         "front": front,
-        "warnings": list(getattr(scene, "warnings", [])),
+        "warnings": list(getattr(scene, "warnings", [])) + _run_warnings(res, v0),
+        "volume_left_by_edge": res.losses,
         "basal_stress": basal_stress(scn, choice["phases"])[1],
     }
     if P.phase is not None:
@@ -258,6 +259,23 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
                 "front": [{"t": r["t"], "x": r[f"{name}_front_distance"]} for r in rec.rows],
             }
     return _clean(out)
+
+
+def _run_warnings(res, v0: float) -> list[str]:
+    """What a run lost or left undone, one sentence each (summary.json and stderr)."""
+    out = []
+    for loss in res.losses:
+        where = "through a nodata hole of" if loss["edge"] == "nodata" else f"through the {loss['edge']} edge of"
+        out.append(f"{loss['volume_m3']:.4g} m3 ({100 * loss['volume_m3'] / v0:.3g} % of the initial volume) left "
+                   f"{where} the DTM: {loss['nodes']} nodes removed")
+    if res.stop_reason == "end_time":
+        out.append(f"the run ended at end_time = {res.t:g} s before the flow came to rest (the stop criterion "
+                   "was not met): the deposit and runout may not be final")
+    elif res.stop_reason == "max_steps":
+        out.append(f"the run ended at numerics.max_steps ({res.n_steps} steps) at t = {res.t:g} s")
+    elif res.stop_reason == "all_left":
+        out.append("every node left the DTM")
+    return out
 
 
 def prepare_integrator(scn):

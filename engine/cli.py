@@ -71,8 +71,11 @@ def cmd_run(args) -> int:
             summary = api.run(scn, path.parent, out)
     except RunoutError as e:
         return _err(e)
+    for w in summary.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
     keys = ["runout_m", "front_x_max", "max_depth_m", "max_speed_ms", "volume_initial_m3",
-            "mass_balance_error", "n_particles", "n_steps", "wall_s", "stopped_at_s"]
+            "volume_left_domain_m3", "mass_balance_error", "n_particles", "n_steps", "wall_s",
+            "stopped_at_s", "stop_reason", "warnings"]
     print(json.dumps({k: summary.get(k) for k in keys} | {"model": summary["model"], "out": str(out)}, indent=2))
     return 0
 

@@ -148,6 +148,7 @@ class RunResult:
     volume_initial: float = 0.0  # every node at t = 0: the release, both phases, free water
     volume_initial_phase: tuple = (0.0, 0.0)  # (solid or mixture, fluid)
     volume_left_phase: tuple = (0.0, 0.0)
+    losses: list = field(default_factory=list)  # what left the DTM, per edge
 
 
 # Below this many nodes a run uses one thread: a parallel region costs a few microseconds on
@@ -293,7 +294,7 @@ def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output
                      time.perf_counter() - wall0, out.volume_out, observe.peak_ke, observe.history,
                      stop_reason=reason, n_neighbour_builds=model.nl.n_builds,
                      volume_initial=sum(v_init), volume_initial_phase=v_init,
-                     volume_left_phase=tuple(out.volume_out_phase))
+                     volume_left_phase=tuple(out.volume_out_phase), losses=out.losses())
 
 
 def _phase_volumes(P: Particles, mask: np.ndarray) -> tuple:

@@ -214,15 +214,19 @@ class LeaveDomain:
     """Nodes that leave the terrain (or reach its nodata) become inactive; their volume is
     counted in ``volume_out``."""
 
+    EDGES = ("west", "east", "south", "north", "nodata")
+
     def __init__(self, terrain):
         self.terrain = terrain
         self.volume_out = 0.0
         self.volume_out_phase = [0.0, 0.0]  # (solid or mixture, fluid)
+        self.by_edge = {e: [0.0, 0] for e in self.EDGES}  # volume (m3), nodes
 
     def __call__(self, P, rhs0, inc, dt):
         inside = self.terrain.inside(P.x)
         gone = P.active & ~inside
         if gone.any():
+            self._count_edges(P, gone, inc)
             self.volume_out += float(P.M[gone].sum())
             if P.phase is None:
                 self.volume_out_phase[0] += float(P.M[gone].sum())
@@ -231,6 +235,31 @@ class LeaveDomain:
                     self.volume_out_phase[ph] += float(P.M[gone & (P.phase == ph)].sum())
             P.active = P.active & inside
             P.v[gone] = 0.0
+
+
+    def _count_edges(self, P, gone, inc):
+        """Which edge of the DTM (or a nodata hole) the leaving nodes crossed."""
+        x0, x1, y0, y1 = self.terrain.extent()
+        two_d = self.terrain.z.shape[0] > 1
+        for i in np.nonzero(gone)[0]:
+            px, py = P.x[i]
+            if px < x0:
+                e = "west"
+            elif px > x1:
+                e = "east"
+            elif two_d and py < y0:
+                e = "south"
+            elif two_d and py > y1:
+                e = "north"
+            else:
+                e = "nodata"
+            rec = self.by_edge[e]
+            rec[0] += float(P.M[i])
+            rec[1] += 1
+
+    def losses(self) -> list[dict]:
+        """What left, per edge: [{"edge", "volume_m3", "nodes"}] (edges with none omitted)."""
+        return [{"edge": e, "volume_m3": v, "nodes": k} for e, (v, k) in self.by_edge.items() if k]
 
 
 class EntrainmentStep:
