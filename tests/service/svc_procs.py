@@ -92,6 +92,20 @@ class Workers:
                 return
         raise RuntimeError(f"worker {name} not ready:\n{self.procs[name].tail()}")
 
+    def wait_warm(self, name: str, timeout: float = 300.0) -> None:
+        """Until worker ``name``'s pool process has compiled the kernels (its warm-up log line;
+        minutes in a fresh checkout, whose Numba cache is empty)."""
+        t0 = time.time()
+        while time.time() - t0 < timeout:
+            p = self.procs[name]
+            if not p.alive():
+                raise RuntimeError(f"worker {name} died:\n{p.tail()}")
+            log = p.log.read_text(errors="replace") if p.log.exists() else ""
+            if "engine warm-up (pid" in log or "warm-up skipped" in log or "engine imported in" in log:
+                return
+            time.sleep(0.5)
+        raise RuntimeError(f"worker {name} did not warm up in {timeout} s:\n{self.procs[name].tail()}")
+
     def stop_all(self) -> None:
         for p in self.procs.values():
             p.stop()

@@ -262,18 +262,22 @@ def test_cancel(api, files, store_dir):
 
 
 def test_killed_worker_job_finishes_on_another(api, files, workers):
-    """SIGKILL the worker running a job; after the visibility timeout another worker runs it."""
+    """SIGKILL the worker running a job; after the visibility timeout another worker runs it.
+    The other workers are warm (kernels compiled) before the kill, so the time measured is the
+    redelivery and the run, not a fresh worker's compilation."""
     host = __import__("socket").gethostname()
-    workers.client.control.cancel_consumer("runout", destination=[f"w1@{host}"], reply=True, timeout=2)
+    workers.ensure("w2")
+    others = [f"w1@{host}", f"w2@{host}"]
+    workers.client.control.cancel_consumer("runout", destination=others, reply=True, timeout=2)
     try:
         workers.start("victim")
         job = submit(api, files, scenario(**LONG, scenario__name="kill"), dtm="long_dtm").json()
-        running = wait(api, job["id"], states={"running"} | TERMINAL, timeout=60)
+        running = wait(api, job["id"], states={"running"} | TERMINAL, timeout=300)
         assert running["status"] == "running" and running["worker"].startswith("victim@"), running
+        workers.wait_warm("w2")
         workers.procs["victim"].kill()  # SIGKILL, whole process group
     finally:
-        workers.client.control.add_consumer("runout", destination=[f"w1@{host}"], reply=True, timeout=2)
-    workers.ensure("w2")
+        workers.client.control.add_consumer("runout", destination=others, reply=True, timeout=2)
     t0 = time.time()
     done = wait(api, job["id"], timeout=120)
     assert done["status"] == "successful", done
