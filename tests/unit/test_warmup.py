@@ -45,7 +45,8 @@ def test_worker_process_warms_up(monkeypatch):
     for value, n in (("1", 1), ("0", 0)):
         monkeypatch.setenv("RUNOUT_WARMUP", value)
         get_settings.cache_clear()
-        monkeypatch.setattr(tasks.app.conf, "runout_settings", Settings().model_dump(mode="json"))
+        # the worker's settings as a pool process would build them (RUNOUT_WARMUP read now)
+        monkeypatch.setattr(tasks, "settings_of", lambda _app: Settings())
         calls.clear()
         tasks._warm_up()
         assert len(calls) == n
