@@ -36,7 +36,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.bench_rhs import machine  # noqa: E402
+from benchmarks.bench_rhs import emit, machine  # noqa: E402
 
 CASES = [
     ("dam_break_1d", ["scenarios/dam_break_1d.toml"]),
@@ -204,11 +204,7 @@ def main(argv=None) -> int:
             res["output_cost"]["before"] = output_cost(Path(a.base).resolve(), work)
             res["output_cost"]["before_repo"] = "the checkout before snapshots were streamed"
     res["load_average_at_end"] = list(os.getloadavg())
-    txt = json.dumps(res, indent=2)
-    if a.out:
-        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(txt + "\n")
-    print(txt)
+    emit(res, a.out)
     return 0
 
 

@@ -315,7 +315,7 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
 
     r = run_service(a) if a.mode == "service" else run_pool(a)
-    from benchmarks.bench_rhs import machine
+    from benchmarks.bench_rhs import emit, machine
 
     walls = [m["engine_wall_s"] for m in r["members_list"] if m.get("engine_wall_s") is not None]
     elapsed = statistics.median(r["elapsed_s_runs"])
@@ -331,10 +331,7 @@ def main(argv=None) -> int:
         "parallel_efficiency": (sum(walls) / r["elapsed_s_runs"][-1] / a.workers) if walls else None,
         **r,
     }
-    txt = json.dumps(res, indent=2)
-    print(txt)
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(txt + "\n")
+    emit(res, a.out)
     return 0
 
 

@@ -17,7 +17,6 @@ current rule is measured, and the output says so.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -95,18 +94,14 @@ def main(argv=None) -> int:
         rows += [ritter(f, time_step=rule) for f in a.presets]
         rows += [ritter("standard", i, time_step=rule) for i in a.integrators]
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-    from benchmarks.bench_rhs import machine
+    from benchmarks.bench_rhs import emit, machine
 
     res = {"machine": {**machine(), "threads": numba.get_num_threads()},
            "case": "Ritter dam break, 1D, h0 = 1 m, t = 1 s",
            "time_step_rules": [r or "current" for r in rules], "results": rows}
     if note:
         res["note"] = note
-    txt = json.dumps(res, indent=2)
-    print(txt)
-    if a.out:
-        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(txt)
+    emit(res, a.out)
     return 0
 
 

@@ -55,6 +55,15 @@ def machine() -> dict:
             "threading_env": env, "load_avg_1m": os.getloadavg()[0]}
 
 
+def emit(res: dict, out: str | Path | None) -> None:
+    """Print a benchmark's JSON and write it to ``out`` (its folder made) when given."""
+    txt = json.dumps(res, indent=2)
+    print(txt)
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(txt + "\n")
+
+
 def setup(n: int):
     from engine import api
     from engine.config import load_scenario
@@ -169,11 +178,7 @@ def main(argv=None) -> int:
                 r["cold_first_call_s"] = cold(n, th)
             res["results"].append(r)
             print(json.dumps(r), file=sys.stderr)
-    txt = json.dumps(res, indent=2)
-    print(txt)
-    if a.out:
-        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(txt)
+    emit(res, a.out)
     return 0
 
 

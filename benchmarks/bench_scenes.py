@@ -164,17 +164,14 @@ def main(argv=None) -> int:
         rows = sorted(old + rows, key=lambda r: order.get((r["scene"], r["fidelity"]), len(order)))
 
     sys.path.insert(0, str(ROOT))
-    from benchmarks.bench_rhs import machine
+    from benchmarks.bench_rhs import emit, machine
 
     res = {"machine": {**machine(), "threads": a.threads or os.cpu_count()},
            "timing": "in-process simulate_scenario after a warm-up in the same fresh process; "
                      "one process per (scene, preset); load_avg_1m_* is the machine's 1-minute load "
                      "around each run (other work on a shared machine slows Numba's threads a lot)",
            "timeout_per_run_s": a.timeout_per_run, "results": rows}
-    txt = json.dumps(res, indent=2)
-    print(txt)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(txt + "\n")
+    emit(res, out)
     return 0
 
 

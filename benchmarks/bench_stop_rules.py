@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import numba
 
-    from benchmarks.bench_rhs import machine
+    from benchmarks.bench_rhs import emit, machine
 
     if a.threads:
         numba.set_num_threads(a.threads)
@@ -82,11 +82,7 @@ def main(argv=None) -> int:
             r["max_depth_raster_l1_change"] = float(np.abs(md - bmd)[foot].sum() / max(bmd[foot].sum(), 1e-300))
             out["runs"].append(r)
             print(json.dumps(r), file=sys.stderr, flush=True)
-    txt = json.dumps(out, indent=2)
-    print(txt)
-    if a.out:
-        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(txt)
+    emit(out, a.out)
     return 0
 
 

@@ -265,7 +265,7 @@ def main(argv=None) -> int:
         rows = [bench_case(a, py, case, work, mu, xi) for mu, xi in cases]
 
     sys.path.insert(0, str(ROOT))
-    from benchmarks.bench_rhs import machine
+    from benchmarks.bench_rhs import emit, machine
 
     threads = a.threads or os.cpu_count()
     res = {
@@ -280,10 +280,7 @@ def main(argv=None) -> int:
                              "upslope edge of the release (x = 50 m), horizontal",
         "cases": rows,
     }
-    txt = json.dumps(res, indent=2)
-    print(txt)
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(txt + "\n")
+    emit(res, a.out)
     return 0
 
 

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from engine.terrain import sample_point as _sample
 
@@ -45,27 +45,6 @@ TABLEAUX = {
 }
 
 TIME_STEP_RULES = {"lagrangian": 0, "thesis": 1}
-
-
-@njit(parallel=True, cache=True)
-def project_friction(w, F, grad, active, out):
-    """out = w reduced in bed-parallel speed by the impulse F (>= 0), never reversed."""
-    for i in prange(w.shape[0]):
-        if not active[i]:
-            out[i, 0] = 0.0
-            out[i, 1] = 0.0
-            continue
-        wx = w[i, 0]
-        wy = w[i, 1]
-        wz = wx * grad[i, 0] + wy * grad[i, 1]
-        s = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if s <= F[i] or s == 0.0:
-            out[i, 0] = 0.0
-            out[i, 1] = 0.0
-        else:
-            k = 1.0 - F[i] / s
-            out[i, 0] = wx * k
-            out[i, 1] = wy * k
 
 
 @njit(cache=True, fastmath=True)

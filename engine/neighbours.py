@@ -171,6 +171,20 @@ def _drift(x, x_ref, hsm, h_ref, active, n, sup, use_mean):
     return d
 
 
+@njit(cache=True, inline="always")
+def wall_frame(walls, w):
+    """Wall segment w as (a_x, a_y, t_x, t_y, L): its start, unit tangent and length; the
+    unit normal is (-t_y, t_x). A segment of length 0 gives L = 0 (and t = 0)."""
+    ax_, ay_ = walls[w, 0], walls[w, 1]
+    tx = walls[w, 2] - ax_
+    ty = walls[w, 3] - ay_
+    L = math.sqrt(tx * tx + ty * ty)
+    if L > 0.0:
+        tx /= L
+        ty /= L
+    return ax_, ay_, tx, ty, L
+
+
 @njit(cache=True)
 def ghost_sources(x, hsm, active, nreal, walls, sup, skin):
     """Wall ghosts of the real nodes within ``sup h_i + skin`` of a wall segment: returns
@@ -181,14 +195,9 @@ def ghost_sources(x, hsm, active, nreal, walls, sup, skin):
     wid = np.empty(cap, np.int64)
     n = 0
     for w in range(nw):
-        ax_, ay_, bx, by = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
-        tx = bx - ax_
-        ty = by - ay_
-        L = math.sqrt(tx * tx + ty * ty)
+        ax_, ay_, tx, ty, L = wall_frame(walls, w)
         if L == 0.0:
             continue
-        tx /= L
-        ty /= L
         for i in range(nreal):
             if not active[i]:
                 continue
@@ -218,13 +227,7 @@ def mirror_ghosts(x, v, hsm, nreal, src, wid, walls, sup, X, V, ACT):
     velocity reversed (free slip); active while the node lies within ``sup h`` of the wall."""
     for k in range(src.shape[0]):
         i = src[k]
-        w = wid[k]
-        ax_, ay_, bx, by = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
-        tx = bx - ax_
-        ty = by - ay_
-        L = math.sqrt(tx * tx + ty * ty)
-        tx /= L
-        ty /= L
+        ax_, ay_, tx, ty, L = wall_frame(walls, wid[k])
         nx_ = -ty
         ny_ = tx
         rx = x[i, 0] - ax_
@@ -258,7 +261,6 @@ class VerletList:
         self.src = np.zeros(0, np.int64)
         self.wid = np.zeros(0, np.int64)
         self.n_builds = 0
-        self.n_checks = 0
         self.cap = 0  # room per node in the one-pass build (grown when a list outgrows it)
         self._counts = np.zeros(0, np.int64)
         self.X = np.zeros((0, 2))  # positions of real nodes and ghosts at the build
@@ -269,7 +271,6 @@ class VerletList:
         return int(self.src.shape[0])
 
     def valid(self, x: np.ndarray, hsm: np.ndarray, active: np.ndarray) -> bool:
-        self.n_checks += 1
         if x.shape[0] != self.n:
             return False
         d = _drift(x, self.x_ref, hsm, self.h_ref, active, self.n, self.sup, self.walls.shape[0] == 0)
@@ -298,13 +299,13 @@ class VerletList:
         if self.X.shape[0] != n + ng:
             self.X = np.empty((n + ng, 2))
             self.ACT = np.empty(n + ng, np.bool_)
-            self._V = np.empty((n + ng, 2))
             self._H = np.empty(n + ng)
         self.X[:n] = x
         self.ACT[:n] = active
         self._H[:n] = hsm
         if ng:
-            mirror_ghosts(x, v, hsm, n, self.src, self.wid, self.walls, self.sup, self.X, self._V, self.ACT)
+            mirror_ghosts(x, v, hsm, n, self.src, self.wid, self.walls, self.sup, self.X, np.empty((n + ng, 2)),
+                          self.ACT)
             self.ACT[n:] = True  # every candidate ghost is binned
             self._H[n:] = hsm[self.src]
         size = self.sup * h_typ + self.skin

@@ -217,10 +217,9 @@ class Scratch:
         self.pairs_for(0)
 
     def size_for(self, ng: int):
-        m = self.n + ng
-        if m <= self.cap:
+        if self.n + ng <= self.cap:
             return
-        m = self.n + max(ng + ng // 4, 16) if ng else self.n
+        m = self.n + (ng + max(ng // 4, 16) if ng else 0)  # room for a few more ghosts
         self.cap = m
         self.V = np.zeros((m, 2))
         self.M = np.zeros(m)
@@ -252,13 +251,13 @@ class Mixture:
 
     two_phase = False
 
-    def __init__(self, terrain, walls: np.ndarray, phys, num, skin: float = 0.2):
+    def __init__(self, terrain, walls: np.ndarray, phys, num):
         self.terrain = terrain
         self.walls = np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, 4)
         self.phys = phys
         self.num = num
         self.sup = SUPPORT[num.kernel_id]
-        self.skin_factor = skin
+        self.skin_factor = num.neighbour_skin
         self.drained = phys.drained if phys.drained is not None else np.zeros((1, 1), np.int8)
 
     def prepare(self, P, n_stages: int):
@@ -280,8 +279,6 @@ class Mixture:
         neighbour list is rebuilt at the next evaluation."""
         self.Hsum_lag = np.ascontiguousarray(self.Hsum_lag[perm])
         self.phase = np.ascontiguousarray(self.phase[perm])
-        if hasattr(self, "solid"):
-            self.solid = np.ascontiguousarray(self.solid[perm])
         self.nl.n = -1
 
     def accept(self, P, rhs: Rhs):
@@ -344,6 +341,10 @@ class TwoPhase(Mixture):
         self.phase = P.phase
         self.solid = (P.phase == 0).astype(np.float64)
 
+    def reorder(self, perm: np.ndarray):
+        super().reorder(perm)
+        self.solid = np.ascontiguousarray(self.solid[perm])
+
     def evaluate(self, P, x, v, out: Rhs):
         num, phys = self.num, self.phys
         s = self.scratch
@@ -386,4 +387,4 @@ def add_interface(accp, coef, gradn, tmp):
 def model_for(P, terrain, walls, phys, num):
     """The model object of a particle set: ``TwoPhase`` where nodes carry a phase."""
     cls = TwoPhase if P.phase is not None else Mixture
-    return cls(terrain, walls, phys, num, skin=getattr(num, "neighbour_skin", 0.2))
+    return cls(terrain, walls, phys, num)

@@ -21,7 +21,7 @@ from numba import njit
 from engine.errors import NumericalInstability
 from engine.integrators import TIME_STEP_RULES, Stepper, time_step
 from engine.rhs import model_for
-from engine.substeps import Increment, LeaveDomain, pipeline
+from engine.substeps import Increment, LeaveDomain, phase_volumes, pipeline
 
 
 class Cancelled(Exception):
@@ -247,7 +247,7 @@ def simulate(P: Particles, terrain, walls: np.ndarray, phys: Physics, num: Numer
 
 
 def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output, progress, erosion):
-    v_init = _phase_volumes(P, np.ones(P.n, np.bool_))
+    v_init = phase_volumes(P, np.ones(P.n, np.bool_))
     walls = np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, 4)
     terrain = erosion.terrain if erosion is not None else terrain
     model = model_for(P, terrain, walls, phys, num)
@@ -296,12 +296,6 @@ def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output
                      volume_initial=sum(v_init), volume_initial_phase=v_init,
                      volume_left_phase=tuple(out.volume_out_phase), losses=out.losses())
 
-
-def _phase_volumes(P: Particles, mask: np.ndarray) -> tuple:
-    """(volume of phase 0, of phase 1) of the nodes in mask (one phase: all in the first)."""
-    if P.phase is None:
-        return (float(P.M[mask].sum()), 0.0)
-    return (float(P.M[mask & (P.phase == 0)].sum()), float(P.M[mask & (P.phase == 1)].sum()))
 
 
 # Runs of at least this many nodes are sorted by neighbour-list cell whenever the list is

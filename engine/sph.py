@@ -15,6 +15,7 @@ import math
 from numba import njit, prange
 
 from engine.kernels import W, W_dW, support
+from engine.neighbours import wall_frame
 
 
 @njit(parallel=True, fastmath=True, cache=True)
@@ -165,14 +166,9 @@ def enforce_walls(x_old, x_new, v, active, walls):
         if not active[i]:
             continue
         for w in range(nw):
-            ax_, ay_, bx, by = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
-            tx = bx - ax_
-            ty = by - ay_
-            L = math.sqrt(tx * tx + ty * ty)
+            ax_, ay_, tx, ty, L = wall_frame(walls, w)
             if L == 0.0:
                 continue
-            tx /= L
-            ty /= L
             nx_ = -ty
             ny_ = tx
             d0 = (x_old[i, 0] - ax_) * nx_ + (x_old[i, 1] - ay_) * ny_

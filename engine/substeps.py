@@ -49,6 +49,13 @@ def cosine_update(pb, hn, dH, cos_t, gp, c_v, rho_prime, rho_w, drained, dt, pha
             out[i] = pb[i] * e + src * (1.0 - e) / z
 
 
+def phase_volumes(P, mask: np.ndarray) -> tuple[float, float]:
+    """(volume of phase 0, of phase 1) of the nodes in mask (one phase: all in the first)."""
+    if P.phase is None:
+        return (float(P.M[mask].sum()), 0.0)
+    return (float(P.M[mask & (P.phase == 0)].sum()), float(P.M[mask & (P.phase == 1)].sum()))
+
+
 class Walls:
     """Nodes that crossed a wall within the step are put back (no flow through walls)."""
 
@@ -106,6 +113,24 @@ class Drag:
         self.last_impulse = float(np.abs(self.imp.sum(axis=0)).max())
 
 
+class Lagged:
+    """A per-node field as it was one step ago (the two-phase pore models use the mixture's
+    depth change and porosity lagged by one step)."""
+
+    def __init__(self):
+        self.prev = None
+
+    def swap(self, cur: np.ndarray) -> np.ndarray:
+        """The value of the previous step (``cur`` itself at the first); keeps ``cur``."""
+        prev = self.prev if self.prev is not None else cur
+        self.prev = cur.copy()
+        return prev
+
+    def reorder(self, perm):
+        if self.prev is not None:
+            self.prev = self.prev[perm]
+
+
 class CosinePore:
     """Quarter-cosine basal excess pore pressure (eq. 4.63). One phase: the node's own depth
     change; two phases: the mixture depth at the solid nodes, lagged by one step."""
@@ -115,19 +140,17 @@ class CosinePore:
         self.two = two_phase
         self.mask = (P.phase == 0).astype(np.int8) if two_phase else np.ones(P.n, np.int8)
         self.out = np.zeros(P.n)
-        self.hmix_prev = None
+        self.hmix = Lagged()
 
     def reorder(self, perm):
         self.mask = self.mask[perm]
-        if self.hmix_prev is not None:
-            self.hmix_prev = self.hmix_prev[perm]
+        self.hmix.reorder(perm)
 
     def __call__(self, P, rhs0, inc, dt):
         ph = self.phys
         if self.two:
             hn = rhs0.hmix * rhs0.cos
-            dHm = rhs0.hmix - self.hmix_prev if self.hmix_prev is not None else np.zeros(P.n)
-            self.hmix_prev = rhs0.hmix.copy()
+            dHm = rhs0.hmix - self.hmix.swap(rhs0.hmix)
         else:
             hn, dHm = rhs0.hn, inc.dH
         cosine_update(P.pb, hn, dHm, rhs0.cos, rhs0.gp, ph.c_v, ph.rho_b, ph.rho_w, rhs0.drained, dt,
@@ -152,26 +175,22 @@ class FdPore:
         self.Em = np.full(n, phys.E_m)
         self.zeros = np.zeros(n)
         self.fluid = (P.phase != 0) if two_phase else None
-        self.hmix_prev = None
-        self.por_prev = None
+        self.hmix = Lagged()
+        self.por = Lagged()
 
     def reorder(self, perm):
         self.cv, self.Em = self.cv[perm], self.Em[perm]
         if self.fluid is not None:
             self.fluid = self.fluid[perm]
-        for name in ("hmix_prev", "por_prev"):
-            a = getattr(self, name)
-            if a is not None:
-                setattr(self, name, a[perm])
+        self.hmix.reorder(perm)
+        self.por.reorder(perm)
 
     def __call__(self, P, rhs0, inc, dt):
         ph = self.phys
         if self.two:
             hmix = rhs0.hmix * rhs0.cos
-            dHm = rhs0.hmix - self.hmix_prev if self.hmix_prev is not None else np.zeros(P.n)
-            self.hmix_prev = rhs0.hmix.copy()
-            por_prev = self.por_prev if self.por_prev is not None else rhs0.por
-            self.por_prev = rhs0.por.copy()
+            dHm = rhs0.hmix - self.hmix.swap(rhs0.hmix)
+            por_prev = self.por.swap(rhs0.por)
             h_old = np.maximum(hmix - dHm * rhs0.cos, 0.0)
             fd_column.fd_step(P.p, h_old, hmix, np.clip(por_prev, 0, 0.999), np.clip(rhs0.por, 0, 0.999),
                               self.cv, self.Em, ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
@@ -226,18 +245,15 @@ class LeaveDomain:
         inside = self.terrain.inside(P.x)
         gone = P.active & ~inside
         if gone.any():
-            self._count_edges(P, gone, inc)
+            self._count_edges(P, gone)
             self.volume_out += float(P.M[gone].sum())
-            if P.phase is None:
-                self.volume_out_phase[0] += float(P.M[gone].sum())
-            else:
-                for ph in (0, 1):
-                    self.volume_out_phase[ph] += float(P.M[gone & (P.phase == ph)].sum())
+            for ph, vol in enumerate(phase_volumes(P, gone)):
+                self.volume_out_phase[ph] += vol
             P.active = P.active & inside
             P.v[gone] = 0.0
 
 
-    def _count_edges(self, P, gone, inc):
+    def _count_edges(self, P, gone):
         """Which edge of the DTM (or a nodata hole) the leaving nodes crossed."""
         x0, x1, y0, y1 = self.terrain.extent()
         two_d = self.terrain.z.shape[0] > 1

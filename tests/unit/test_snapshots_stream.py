@@ -23,40 +23,10 @@ from engine import api, io
 from engine.api import PRODUCTS
 from engine.config import load_scenario
 from engine.outputs import CollectingSink, Recorder
+from engine.warmup import SCENARIOS as WARMUP
 
-SCENARIOS: dict[str, dict] = {
-    "1d-two-phase-fd-drag": {
-        "scenario": {"name": "s1", "dimension": 1, "end_time": 0.2},
-        "terrain": {"kind": "plane", "slope_deg": 10.0, "length": 20.0, "cell": 0.5, "end_walls": True},
-        "release": {"box": {"x": [1.0, 5.0], "thickness": 1.0}, "solid_fraction": 0.6, "p_rel": 0.5},
-        "material": {"rho_s": 2500.0, "rho_w": 1000.0},
-        "model": {"phases": 2, "rheology": {"law": "voellmy", "phi_deg": 20.0, "xi": 200.0},
-                  "fluid_rheology": {"law": "newtonian", "mu": 0.001},
-                  "interaction": {"law": "anderson_jackson", "V_T": 0.01, "m": 1.0},
-                  "pore_pressure": {"model": "fd", "c_v": 0.01, "nz": 8}},
-        "numerics": {"particles": 30},
-    },
-    "2d-one-phase-walls-voellmy-fd": {
-        "scenario": {"name": "s2", "dimension": 2, "end_time": 0.2},
-        "terrain": {"kind": "plane", "slope_deg": 25.0, "length": 20.0, "width": 6.0, "cell": 0.5,
-                    "side_walls": True},
-        "release": {"box": {"x": [1.0, 4.0], "y": [-1.5, 1.5], "thickness": 0.5}, "solid_fraction": 0.6,
-                    "p_rel": 0.8},
-        "zones": {"permeable": [{"x": [2.0, 6.0], "y": [-3.0, 3.0]}]},
-        "model": {"phases": 1, "rheology": {"law": "voellmy", "mu": 0.2, "xi": 500.0},
-                  "pore_pressure": {"model": "fd", "c_v": 0.01, "nz": 8}},
-        "numerics": {"particles": 40},
-    },
-    "2d-entrainment": {
-        "scenario": {"name": "s3", "dimension": 2, "end_time": 0.2},
-        "terrain": {"kind": "plane", "slope_deg": 30.0, "length": 20.0, "width": 6.0, "cell": 0.5},
-        "release": {"box": {"x": [1.0, 4.0], "y": [-1.5, 1.5], "thickness": 0.5}, "solid_fraction": 1.0},
-        "zones": {"erodible_depth": [{"x": [0.0, 20.0], "y": [-3.0, 3.0], "thickness": 0.5}]},
-        "model": {"phases": 1, "rheology": {"law": "voellmy", "mu": 0.2, "xi": 500.0},
-                  "pore_pressure": {"model": "none"}, "erosion": {"law": "hungr", "E_s": 0.01}},
-        "numerics": {"particles": 40},
-    },
-}
+# the warm-up's tiny scenarios (1D two phases with FD, 2D walls with a drained zone, 2D entrainment)
+SCENARIOS = {k: WARMUP[k] for k in ("1d-two-phase-fd-drag", "2d-one-phase-walls-voellmy-fd", "2d-entrainment")}
 
 
 def _scn(name: str, end: float = 0.2, interval: float = 0.05, **report):
