@@ -32,7 +32,9 @@ def scenario(**changes) -> dict:
     return s
 
 
-LONG = dict(scenario__end_time=20.0, scenario__output_interval=5.0, numerics__particles=1000,
+# a job that runs for seconds, so that a test sees it running (at 20 s and 1000 particles the
+# faster engine finished before its first progress report)
+LONG = dict(scenario__end_time=60.0, scenario__output_interval=5.0, numerics__particles=4000,
             numerics__stop_ke_fraction=0.0, model__rheology__mu=0.1)
 
 
