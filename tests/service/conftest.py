@@ -17,7 +17,8 @@ import httpx
 import pytest
 from svc_procs import ROOT, Proc, Workers
 
-REDIS_URL = "redis://127.0.0.1:6379/15"
+# DB 15 unless RUNOUT_TEST_REDIS_DB names another (two checkouts testing at once on one Redis)
+REDIS_URL = f"redis://127.0.0.1:6379/{int(os.environ.get('RUNOUT_TEST_REDIS_DB', '15'))}"
 KEYS = {"north": "key-north-0123", "south": "key-south-4567"}
 VISIBILITY_S = 15
 
@@ -33,7 +34,7 @@ def _redis_ping() -> bool:
 
 @pytest.fixture(scope="session")
 def redis_server():
-    """Make sure Redis answers on 127.0.0.1:6379 (start one if not), then flush DB 15."""
+    """Make sure Redis answers on 127.0.0.1:6379 (start one if not), then flush the test DB."""
     if not _redis_ping():
         if shutil.which("redis-server") is None:
             pytest.skip("no Redis and no redis-server to start")
