@@ -168,7 +168,8 @@ def simulate_scenario(scn: Scenario, base_dir=None, progress=None, sink=None):
     phys, num, P, choice = prepare(scn, scene)
     rec = Recorder(scene.terrain, scn.scenario.dimension, num.kernel_id, scene.origin,
                    scn.report.front_threshold, phys.rho_b, scn.terrain.kind is not None,
-                   kernel_scale=num.kernel_scale, sink=sink)
+                   kernel_scale=num.kernel_scale, sink=sink,
+                   smoothing_factor=scn.numerics.smoothing_factor)
     end = scn.scenario.end_time
 
     def _prog(t, info):

@@ -1,8 +1,11 @@
 """Particles -> grids, time series, front tracking and the summary (no file I/O here).
 
-Grids are SPH interpolations at the DTM cell centres: depth ``H(x) = sum_j M_j W`` (then
-normal ``h = H cos(theta)``), speed and pore pressure as kernel-weighted averages
-``sum_j M_j W q_j / sum_j M_j W``. Maxima are taken over output times.
+Grids are the nodes spread onto the DTM cells by ``engine.gridding`` (depth
+``H(x) = sum_j M_j W``, normal ``h = H cos(theta)``, speed and pore pressure as volume-
+weighted averages, each node over a support that covers the gap to its neighbours and at
+least a cell). The peak rasters are maxima over every time step (the solver calls
+``Recorder.step`` once per step): the depth everywhere, the speed where the depth reaches
+``front_threshold``, the pore pressures where the cell is wet (depth above 0.1 mm).
 
 The recorder keeps only what the end-of-run products need (maxima, the last grids, one small
 time-series row per output time); the gridded frames and the 1D node profiles of every output
@@ -18,8 +21,7 @@ import math
 
 import numpy as np
 
-from engine import neighbours, sph
-from engine.kernels import SUPPORT
+from engine.gridding import Gridder
 from engine.terrain import Terrain
 
 
@@ -64,8 +66,10 @@ class Recorder:
     """
 
     def __init__(self, ter: Terrain, dim: int, kernel_id: int, origin, threshold: float,
-                 rho_b: float, generated: bool, kernel_scale: float = 1.0, sink: FrameSink | None = None):
+                 rho_b: float, generated: bool, kernel_scale: float = 1.0, sink: FrameSink | None = None,
+                 smoothing_factor: float = 1.3):
         self.kernel_scale = kernel_scale
+        self.gridder = Gridder(ter, dim, kernel_id, kernel_scale, smoothing_factor)
         self.ter = ter
         self.dim = dim
         self.kernel_id = kernel_id
@@ -82,60 +86,37 @@ class Recorder:
         self.max_prel = np.full(shape, -np.inf)
         self.last: dict = {}
         self.rows: list[dict] = []
-        self.cos_grid = 1.0 / np.sqrt(1.0 + ter.derivs[1] ** 2 + ter.derivs[2] ** 2)
         self.last_snap: dict | None = None
         self.erosion = None
         if sink is not None:
             sink.start(ter, dim)
 
     # ------------------------------------------------------------------ gridding
-    def grid(self, snap: dict, mask: np.ndarray | None = None) -> dict:
+    def grid(self, snap: dict) -> dict:
+        """The grids of one snapshot (``engine.gridding``), and its peaks folded in."""
         act = snap["active"] & (snap["H"] > 0)
-        if mask is not None:
-            act = act & mask
-        ter = self.ter
-        ny, nx = ter.z.shape
-        out = {k: np.zeros((ny, nx)) for k in ("depth", "speed", "basal_excess_pore_pressure", "p_rel")}
-        if not act.any():
-            return out
-        x = snap["x"][act]
-        hsm = snap["hsm"][act]
-        sup = SUPPORT[self.kernel_id]
-        rad = sup * float(hsm.max())
-        xs, ys = ter.cell_centres()
-        ix0 = max(0, int(math.floor((x[:, 0].min() - rad - ter.x0) / ter.dx)))
-        ix1 = min(nx - 1, int(math.ceil((x[:, 0].max() + rad - ter.x0) / ter.dx)))
-        if ny > 1:
-            iy0 = max(0, int(math.floor((x[:, 1].min() - rad - ter.y0) / ter.dy)))
-            iy1 = min(ny - 1, int(math.ceil((x[:, 1].max() + rad - ter.y0) / ter.dy)))
+        phase = snap.get("phase")
+        pore = np.ones(act.shape[0], np.bool_) if phase is None else (phase == 0)
+        self.gridder.accumulate(snap["x"], snap["M"], snap["hsm"], snap["speed"], snap["pb"], snap["p_rel"],
+                                act, pore)
+        self._fold_peaks()
+        return self.gridder.fields()
+
+    def _fold_peaks(self):
+        self.gridder.peaks(self.threshold, self.max_depth, self.max_speed, self.max_pb, self.max_prel)
+
+    def step(self, P, e, t: float) -> None:
+        """Every time step: fold the nodes' state into the peak rasters (not only at output times)."""
+        act = P.active & (P.H > 0)
+        hn = np.where(act, e.hn, 0.0)
+        gh = e.gn * hn
+        if self.rho_b > 0:
+            p_rel = np.where((hn > 1e-9) & (gh > 0), P.pb / np.where(gh > 0, gh, 1.0) / self.rho_b, 0.0)
         else:
-            iy0 = iy1 = 0
-        if ix1 < ix0 or iy1 < iy0:
-            return out
-        QX, QY = np.meshgrid(xs[ix0:ix1 + 1], ys[iy0:iy1 + 1] if ny > 1 else np.zeros(1))
-        q = np.column_stack([QX.ravel(), QY.ravel() if ny > 1 else np.zeros(QX.size)])
-        cl = neighbours.build(x, rad)
-        vals = np.column_stack([snap["speed"][act], snap["pb"][act], snap["p_rel"][act]])
-        s = np.empty((q.shape[0], 3))
-        w = np.empty(q.shape[0])
-        # the cell list covers the particles; query points outside its cells see no one
-        qx = q.copy()
-        sph.interpolate(qx, q.shape[0], x, snap["M"][act], hsm, vals, self.kernel_id, self.dim,
-                        *cl.unpack(), s, w)
-        H = w * self.kernel_scale  # sum_j M_j W  (vertical depth), lattice-normalized
-        shp = QX.shape
-        sl = (slice(iy0, iy1 + 1), slice(ix0, ix1 + 1))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            avg = np.where(w[:, None] > 0, s / w[:, None], 0.0)
-        out["depth"][sl] = H.reshape(shp) * self.cos_grid[sl]
-        out["speed"][sl] = avg[:, 0].reshape(shp)
-        out["basal_excess_pore_pressure"][sl] = avg[:, 1].reshape(shp)
-        out["p_rel"][sl] = avg[:, 2].reshape(shp)
-        # tidy: no speed / pressure where there is (almost) no flow
-        dry = out["depth"] < 1e-4
-        for k in ("speed", "basal_excess_pore_pressure", "p_rel"):
-            out[k][dry] = 0.0
-        return out
+            p_rel = np.zeros(P.n)
+        pore = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
+        self.gridder.accumulate(P.x, P.M, P.hsm, e.speed, P.pb, p_rel, act, pore)
+        self._fold_peaks()
 
     # ------------------------------------------------------------------ per output time
     def front_distance(self, x: np.ndarray) -> np.ndarray:
@@ -149,22 +130,13 @@ class Recorder:
         snap["p_rel"] = np.where(h > 1e-9, snap["pb_over_gh"] / self.rho_b, 0.0) if self.rho_b > 0 \
             else np.zeros_like(h)
         phase = snap.get("phase")
-        if phase is None:
-            g = self.grid(snap)
-        else:
-            gs = self.grid(snap, phase == 0)
-            gw = self.grid(snap, phase == 1)
-            ga = self.grid(snap)
-            tot = gs["depth"] + gw["depth"]
+        g = self.grid(snap)
+        solid = g.pop("pore_depth")
+        if phase is not None:
+            fluid = np.maximum(g["depth"] - solid, 0.0)
             with np.errstate(invalid="ignore", divide="ignore"):
-                por = np.where(tot > 1e-4, gw["depth"] / np.maximum(tot, 1e-300), np.nan)
-            g = {"depth": tot, "speed": ga["speed"], "basal_excess_pore_pressure": gs["basal_excess_pore_pressure"],
-                 "p_rel": gs["p_rel"], "solid_depth": gs["depth"], "fluid_depth": gw["depth"], "porosity": por}
-        self.max_depth = np.maximum(self.max_depth, g["depth"])
-        self.max_speed = np.maximum(self.max_speed, g["speed"])
-        wet = g["depth"] > 1e-4
-        self.max_pb = np.where(wet, np.maximum(self.max_pb, g["basal_excess_pore_pressure"]), self.max_pb)
-        self.max_prel = np.where(wet, np.maximum(self.max_prel, g["p_rel"]), self.max_prel)
+                por = np.where(g["depth"] > 1e-4, fluid / np.maximum(g["depth"], 1e-300), np.nan)
+            g.update({"solid_depth": solid, "fluid_depth": fluid, "porosity": por})
         self.last = g
         self.last_snap = snap
         fx, fd = self.reach(g["depth"])

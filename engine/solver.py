@@ -186,11 +186,13 @@ def _observe(M, speed, a, H, active):
 
 
 class Observer:
-    """Outputs at output times and the stop criterion, once per step at stage 1."""
+    """Outputs at output times and the stop criterion, once per step at stage 1; an
+    ``on_output`` with a ``step(P, rhs, t)`` method is also called every step."""
 
     def __init__(self, phys, num, end_time, output_interval, on_output):
         self.rho, self.num = phys.rho, num
         self.end, self.dt_out, self.on_output = end_time, output_interval, on_output
+        self.on_step = getattr(on_output, "step", None)  # e.g. the recorder's peak rasters
         self.next_out = 0.0
         self.peak_ke = 0.0
         self.history: list = []
@@ -210,6 +212,8 @@ class Observer:
             raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps})")
         ke *= self.rho
         self.peak_ke = max(self.peak_ke, ke)
+        if self.on_step is not None:
+            self.on_step(P, rhs, t)
         scale = max(1.0, self.end)
         if t >= self.next_out - 1e-9 * scale:
             self._emit(P, rhs, t, ke)

@@ -1,0 +1,259 @@
+"""Nodes -> DTM raster: the gridding of every output grid and of the peak rasters.
+
+Each active node j is spread over the cells within its kernel support (a scatter): the
+vertical depth at a cell centre x_c is ``H(x_c) = s sum_j M_j W(|x_c - x_j|, b_j)``
+(M_j the node's volume, s the kernel's lattice normalization, eq. 4.14 for W), the normal
+depth ``h = H cos(theta)``, and speed, basal excess pore pressure and relative pore pressure
+are the volume-weighted averages ``sum_j M_j W q_j / sum_j M_j W`` (the pore pressures over
+the solid nodes only in a two-phase run).
+
+The gridding length b_j is not the node's smoothing length alone. Where the flow thins, the
+nodes drift apart farther than their (capped) smoothing lengths reach, and a gridding with
+h_sm leaves isolated wet cells and dry holes in a footprint that is continuous. So
+
+    b_j = max(h_sm,j , k_h d_j , dx)
+
+with d_j the local node spacing, measured as the distance to the k-th nearest active node,
+k the number of nearest neighbours a node on the straight edge of a regular lattice has
+(1 in 1D, the end of a chain; 3 in 2D, the side of a square lattice: so the edge of a
+sheet is not widened, and in a sheet stretched in one direction the 3rd nearest lies at the
+larger spacing), k_h the smoothing factor (h_sm / spacing of the
+numerics, 1.3 by default) and dx the DTM cell: the support then covers the gap to the
+neighbours and is never less than a cell, so a node cannot fall between cell centres and
+vanish from the raster. d_j is searched up to ``ISOLATED * max(h_sm,j, dx)``; a node with
+fewer neighbours there counts as isolated and is spread over that radius (a stray node's
+volume thins out below the depth threshold instead of marking a cell as reached).
+Because every node keeps its volume over its support, the raster's volume
+``sum_c H_c dx dy`` equals the nodes' volume to the accuracy of the cell quadrature.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from engine import neighbours
+from engine.kernels import SUPPORT, W
+
+ISOLATED = 4.0  # the spacing search radius, in units of max(h_sm, dx)
+NEAREST = {1: 1, 2: 3}  # k: the neighbours of a node on a lattice's straight edge
+
+
+@njit(cache=True)
+def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, size, ncx, ncy, out):
+    """out_j = max(hsm_j, factor d_j, floor), d_j the distance to the k-th nearest active
+    node (at most ``ISOLATED * max(hsm_j, floor)``). Cell list of cell ``size``."""
+    n = x.shape[0]
+    best = np.empty(k)
+    for i in range(n):
+        if not active[i]:
+            out[i] = hsm[i]
+            continue
+        rmax = ISOLATED * max(hsm[i], floor)
+        for m in range(k):
+            best[m] = np.inf
+        xi = x[i, 0]
+        yi = x[i, 1]
+        ix = min(max(int((xi - xmin) / size), 0), ncx - 1)
+        iy = min(max(int((yi - ymin) / size), 0), ncy - 1)
+        ring = 0
+        while True:
+            for cy in range(iy - ring, iy + ring + 1):
+                if cy < 0 or cy >= ncy:
+                    continue
+                edge_y = cy == iy - ring or cy == iy + ring
+                step = 1 if edge_y else 2 * ring
+                cx = ix - ring
+                while cx <= ix + ring:
+                    if 0 <= cx < ncx:
+                        c = cy * ncx + cx
+                        for kk in range(start[c], start[c + 1]):
+                            j = index[kk]
+                            if j == i:
+                                continue
+                            dx = xi - x[j, 0]
+                            dy = yi - x[j, 1]
+                            d2 = dx * dx + dy * dy
+                            if d2 < best[k - 1]:
+                                m = k - 1
+                                while m > 0 and best[m - 1] > d2:
+                                    best[m] = best[m - 1]
+                                    m -= 1
+                                best[m] = d2
+                    if step == 0:
+                        break
+                    cx += step
+            reach = ring * size  # every node within this distance has been seen
+            if best[k - 1] <= reach * reach or reach >= rmax or (ring > ncx and ring > ncy):
+                break
+            ring += 1
+        d = math.sqrt(best[k - 1]) if best[k - 1] < np.inf else rmax
+        d = min(d, rmax)
+        out[i] = max(hsm[i], factor * d, floor)
+
+
+@njit(cache=True)
+def scatter(x, M, b, speed, pb, prel, active, pore, kernel_id, dim, x0, y0, dx, dy,
+            ix0, ix1, iy0, iy1, Wa, Sv, Wp, Sp, Sr):
+    """Zero the block [iy0:iy1+1, ix0:ix1+1] of the sums, then add every active node:
+    Wa = sum M W, Sv = sum M W speed over all nodes; Wp, Sp, Sr = sum M W, sum M W pb,
+    sum M W p_rel over the nodes with ``pore`` set."""
+    for iy in range(iy0, iy1 + 1):
+        for ix in range(ix0, ix1 + 1):
+            Wa[iy, ix] = 0.0
+            Sv[iy, ix] = 0.0
+            Wp[iy, ix] = 0.0
+            Sp[iy, ix] = 0.0
+            Sr[iy, ix] = 0.0
+    sup = 2.0 if kernel_id == 0 else 3.0
+    ny, nx = Wa.shape
+    for j in range(x.shape[0]):
+        if not active[j] or M[j] <= 0.0:
+            continue
+        r = sup * b[j]
+        xj = x[j, 0]
+        yj = x[j, 1]
+        cx0 = max(int(math.ceil((xj - r - x0) / dx)), 0)
+        cx1 = min(int(math.floor((xj + r - x0) / dx)), nx - 1)
+        if dim == 1:
+            cy0 = 0
+            cy1 = 0
+        else:
+            cy0 = max(int(math.ceil((yj - r - y0) / dy)), 0)
+            cy1 = min(int(math.floor((yj + r - y0) / dy)), ny - 1)
+        for cy in range(cy0, cy1 + 1):
+            ry = 0.0 if dim == 1 else y0 + cy * dy - yj
+            for cx in range(cx0, cx1 + 1):
+                rx = x0 + cx * dx - xj
+                rr = math.sqrt(rx * rx + ry * ry)
+                if rr >= r:
+                    continue
+                w = M[j] * W(kernel_id, rr, b[j], dim)
+                Wa[cy, cx] += w
+                Sv[cy, cx] += w * speed[j]
+                if pore[j]:
+                    Wp[cy, cx] += w
+                    Sp[cy, cx] += w * pb[j]
+                    Sr[cy, cx] += w * prel[j]
+
+
+@njit(cache=True)
+def update_peaks(ix0, ix1, iy0, iy1, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, threshold,
+                 max_depth, max_speed, max_pb, max_prel):
+    """The running maxima over the block: depth everywhere; speed where the depth reaches
+    ``threshold`` (where the flow counts as present); the pore pressures where it is wet
+    (depth above ``dry``)."""
+    for iy in range(iy0, iy1 + 1):
+        for ix in range(ix0, ix1 + 1):
+            w = Wa[iy, ix]
+            if w <= 0.0:
+                continue
+            h = w * scale * cos_grid[iy, ix]
+            if h > max_depth[iy, ix]:
+                max_depth[iy, ix] = h
+            if h >= threshold:
+                v = Sv[iy, ix] / w
+                if v > max_speed[iy, ix]:
+                    max_speed[iy, ix] = v
+            if h > dry and Wp[iy, ix] > 0.0:
+                p = Sp[iy, ix] / Wp[iy, ix]
+                if p > max_pb[iy, ix]:
+                    max_pb[iy, ix] = p
+                p = Sr[iy, ix] / Wp[iy, ix]
+                if p > max_prel[iy, ix]:
+                    max_prel[iy, ix] = p
+
+
+class Gridder:
+    """Grids node states onto a terrain's cells (see the module); keeps its sums between
+    calls, so gridding every step allocates nothing on the raster's scale."""
+
+    DRY = 1e-4  # m: below this normal depth a cell has no speed or pore pressure
+
+    def __init__(self, ter, dim: int, kernel_id: int, kernel_scale: float, factor: float,
+                 floor: float | None = None):
+        """``factor``: k_h; ``floor``: the least gridding length (the cell dx unless given;
+        ``factor = floor = 0`` grids with the smoothing lengths alone)."""
+        self.ter, self.dim, self.kernel_id = ter, dim, kernel_id
+        self.scale, self.factor = kernel_scale, factor
+        self.sup = SUPPORT[kernel_id]
+        shape = ter.z.shape
+        self.Wa, self.Sv, self.Wp, self.Sp, self.Sr = (np.zeros(shape) for _ in range(5))
+        self.cos_grid = 1.0 / np.sqrt(1.0 + ter.derivs[1] ** 2 + ter.derivs[2] ** 2)
+        self.floor = float(ter.dx) if floor is None else float(floor)
+        self.block = None
+
+    def lengths(self, x, hsm, active) -> np.ndarray:
+        """The gridding length b_j of every node (the module's rule)."""
+        b = np.empty(x.shape[0])
+        if not active.any():
+            b[:] = hsm
+            return b
+        size = max(float(hsm[active].max()), self.floor)
+        if self.factor == 0.0:
+            b[:] = np.maximum(hsm, self.floor)
+            return b
+        cl = neighbours.build(x, size, active)
+        grid_lengths(x, hsm, active, NEAREST[self.dim], self.factor, self.floor, cl.start, cl.index,
+                     cl.xmin, cl.ymin, cl.size, cl.ncx, cl.ncy, b)
+        return b
+
+    def accumulate(self, x, M, hsm, speed, pb, prel, active, pore) -> bool:
+        """Scatter the nodes into the sums; False when no node is active (nothing gridded)."""
+        act = active & (M > 0)
+        if not act.any():
+            self.block = None
+            return False
+        b = self.lengths(x, hsm, act)
+        ter = self.ter
+        ny, nx = ter.z.shape
+        rad = self.sup * float(b[act].max())
+        xa = x[act]
+        ix0 = max(0, int(math.floor((xa[:, 0].min() - rad - ter.x0) / ter.dx)))
+        ix1 = min(nx - 1, int(math.ceil((xa[:, 0].max() + rad - ter.x0) / ter.dx)))
+        if self.dim == 1 or ny == 1:
+            iy0 = iy1 = 0
+        else:
+            iy0 = max(0, int(math.floor((xa[:, 1].min() - rad - ter.y0) / ter.dy)))
+            iy1 = min(ny - 1, int(math.ceil((xa[:, 1].max() + rad - ter.y0) / ter.dy)))
+        if ix1 < ix0 or iy1 < iy0:
+            self.block = None
+            return False
+        self.block = (ix0, ix1, iy0, iy1)
+        scatter(x, M, b, speed, pb, prel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,
+                ter.dx, ter.dy, ix0, ix1, iy0, iy1, self.Wa, self.Sv, self.Wp, self.Sp, self.Sr)
+        return True
+
+    def fields(self) -> dict:
+        """The grids of the last ``accumulate`` (full-size south-up arrays): ``depth`` (normal),
+        ``speed``, ``basal_excess_pore_pressure``, ``p_rel`` and ``pore_depth`` (the normal
+        depth of the nodes with ``pore`` set: the solid phase in a two-phase run)."""
+        shape = self.ter.z.shape
+        out = {k: np.zeros(shape) for k in ("depth", "speed", "basal_excess_pore_pressure", "p_rel",
+                                             "pore_depth")}
+        if self.block is None:
+            return out
+        ix0, ix1, iy0, iy1 = self.block
+        sl = (slice(iy0, iy1 + 1), slice(ix0, ix1 + 1))
+        Wa, Wp = self.Wa[sl], self.Wp[sl]
+        cos = self.cos_grid[sl]
+        out["depth"][sl] = Wa * self.scale * cos
+        out["pore_depth"][sl] = Wp * self.scale * cos
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out["speed"][sl] = np.where(Wa > 0, self.Sv[sl] / Wa, 0.0)
+            out["basal_excess_pore_pressure"][sl] = np.where(Wp > 0, self.Sp[sl] / Wp, 0.0)
+            out["p_rel"][sl] = np.where(Wp > 0, self.Sr[sl] / Wp, 0.0)
+        dry = out["depth"] < self.DRY
+        for k in ("speed", "basal_excess_pore_pressure", "p_rel"):
+            out[k][dry] = 0.0
+        return out
+
+    def peaks(self, threshold, max_depth, max_speed, max_pb, max_prel) -> None:
+        """Fold the last ``accumulate`` into the running maxima (see ``update_peaks``)."""
+        if self.block is None:
+            return
+        ix0, ix1, iy0, iy1 = self.block
+        update_peaks(ix0, ix1, iy0, iy1, self.Wa, self.Sv, self.Wp, self.Sp, self.Sr, self.scale,
+                     self.cos_grid, self.DRY, threshold, max_depth, max_speed, max_pb, max_prel)
