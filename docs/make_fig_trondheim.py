@@ -29,13 +29,18 @@ def run(case, keep=False):
     scene = build_scene(scn, ROOT / "scenarios")
     phys, num, P, choice = api.prepare(scn, scene)
     rec = Recorder(scene.terrain, 2, num.kernel_id, scene.origin, scn.report.front_threshold, phys.rho_b, True,
-                   kernel_scale=num.kernel_scale)
+                   kernel_scale=num.kernel_scale, smoothing_factor=scn.numerics.smoothing_factor)
     cols = []
 
-    def on_out(s):
-        rec(s)
-        if keep and s["p_column"] is not None:
-            cols.append((s["t"], s["x"].copy(), s["h"].copy(), s["p_column"].copy()))
+    class On:
+        step = rec.step  # the peak rasters, every time step
+
+        def __call__(self, s):
+            rec(s)
+            if keep and s["p_column"] is not None:
+                cols.append((s["t"], s["x"].copy(), s["h"].copy(), s["p_column"].copy()))
+
+    on_out = On()
 
     res = simulate(P, scene.terrain, scene.walls, phys, num, scn.scenario.end_time, scn.scenario.output_interval,
                    on_output=on_out)
