@@ -2,13 +2,15 @@
 
 Importing the package points Numba's on-disk kernel cache (the ``cache=True`` kernels) at a
 per-user folder, before any engine module imports Numba: ``$NUMBA_CACHE_DIR`` when the user
-set it, else ``${XDG_CACHE_HOME:-~/.cache}/runout/numba``; a folder that cannot be written
+set it, else ``${XDG_CACHE_HOME:-~/.cache}/runout/numba/<key>``, the key a digest of the
+engine's sources (``source_key``: a new version never loads an older one's kernels); a folder that cannot be written
 falls back to a temporary one, with a warning. The package folder is never written to, so an
 installed (read-only, or shared) copy of the engine keeps its compiled kernels per user.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 import tempfile
@@ -26,6 +28,19 @@ def _writable(folder: Path) -> bool:
         return False
 
 
+def source_key(package: Path | None = None) -> str:
+    """A digest of the engine's sources. Numba checks a cached kernel against its own file
+    only, not against the kernels and constants it calls from other files (a law table's
+    offset, a dispatcher), so the default cache lives in a folder per version of the sources:
+    any change to them starts a fresh cache instead of loading stale machine code."""
+    package = package or Path(__file__).resolve().parent
+    h = hashlib.sha1()
+    for f in sorted(package.glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def numba_cache_dir() -> Path:
     """The folder of Numba's kernel cache, created if needed (see the module docstring)."""
     given = os.environ.get("NUMBA_CACHE_DIR")
@@ -33,10 +48,10 @@ def numba_cache_dir() -> Path:
         folder = Path(given).expanduser()
     else:
         base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-        folder = Path(base) / "runout" / "numba"
+        folder = Path(base) / "runout" / "numba" / source_key()
     if not _writable(folder):
         uid = os.getuid() if hasattr(os, "getuid") else "user"
-        fallback = Path(tempfile.gettempdir()) / f"runout-numba-{uid}"
+        fallback = Path(tempfile.gettempdir()) / f"runout-numba-{uid}" / source_key()
         warnings.warn(f"the Numba cache folder {folder} is not writable; using {fallback}",
                       RuntimeWarning, stacklevel=2)
         folder = fallback if _writable(fallback) else Path(tempfile.mkdtemp(prefix="runout-numba-"))

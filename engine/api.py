@@ -23,8 +23,9 @@ from engine.config import Scenario, c_v_of, canonical_json, load_scenario  # noq
 from engine.errors import ScenarioError
 from engine.fd_column import INIT_PROFILES
 from engine.kernels import KERNELS, lattice_sum
+from engine.law_params import DRAG, EROSION, RHEOLOGY, ManningParams
 from engine.outputs import Recorder
-from engine.rheology import LAWS, pack_params
+from engine.rheology import LAWS
 from engine.scene import Scene, build_scene
 from engine.select import choose_phases, choose_pore_pressure
 from engine.solver import STOP_REASONS, Cancelled, Numerics, Particles, Physics, simulate
@@ -77,9 +78,9 @@ def prepare(scn: Scenario, scene: Scene):
     rho = r.solid_fraction * mat.rho_s + n * mat.rho_w
     saturated = mat.saturated if mat.saturated is not None else (n > 0 and mat.rho_w > 0)
     rho_b = rho - mat.rho_w if saturated else rho
-    law = LAWS[scn.model.rheology["law"]]
-    lp = law.params.model_validate(scn.model.rheology)
-    params = pack_params(lp, rho, rho_b, mat.g)
+    lp = scn.model.rheology
+    law = LAWS[lp.law]
+    params = RHEOLOGY.pack(lp, rho, rho_b, mat.g)
     choice = _model_choice(scn, scene)
     pp = scn.model.pore_pressure
     c_v = c_v_of(scn, None)
@@ -114,20 +115,17 @@ def prepare(scn: Scenario, scene: Scene):
 
 def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
     """Solid and fluid node sets on the release lattice; per-phase laws and the drag law."""
-    from engine.interaction import DRAG_LAWS
-    from engine.interaction import pack_params as pack_drag
-
     mat = scn.material
     r = scn.release
     n = 1.0 - r.solid_fraction
     rho = phys.rho
     cos = scene.h0 / scene.H0
-    fl = scn.model.fluid_rheology or {"law": "manning", "n": 0.02}
-    flaw = LAWS[fl["law"]]
-    fparams = pack_params(flaw.params.model_validate(fl), mat.rho_w, mat.rho_w, mat.g)
+    fl = scn.model.fluid_rheology or ManningParams(n=0.02)
+    flaw = LAWS[fl.law]
+    fparams = RHEOLOGY.pack(fl, mat.rho_w, mat.rho_w, mat.g)
     # the solid's law: grain contacts carry rho_s h_s g cos - (hydrostatic + excess) pore pressure;
     # the turbulent / viscous terms use the mixture density
-    sparams = pack_params(lp, rho, mat.rho_s, mat.g)
+    sparams = RHEOLOGY.pack(lp, rho, mat.rho_s, mat.g)
     k = max(len(sparams), len(fparams))
     P2 = np.zeros((2, k))
     P2[0, :len(sparams)] = sparams
@@ -137,9 +135,9 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
     phys.rho_f = np.array([mat.rho_s, mat.rho_w])
     phys.rho_s = mat.rho_s
     phys.n0 = n
-    dl = DRAG_LAWS[scn.model.interaction["law"]]
-    phys.drag_law = dl.law_id
-    phys.drag_params = pack_drag(dl.params.model_validate(scn.model.interaction), mat.rho_s, mat.rho_w, mat.g)
+    drag = scn.model.interaction
+    phys.drag_law = DRAG[drag.law].law_id
+    phys.drag_params = DRAG.pack(drag, mat.rho_s, mat.rho_w, mat.g)
     Ns = scene.n
     area = scene.M / scene.H0
     Hs = (1.0 - n) * scene.H0
@@ -186,13 +184,11 @@ def simulate_scenario(scn: Scenario, base_dir=None, progress=None, sink=None):
 def make_entrainment(scn: Scenario, scene: Scene):
     """The entrainment step of the scenario, or None (no law, or no erodible zone)."""
     from engine.erosion import Entrainment
-    from engine.erosion_laws import EROSION_LAWS
-    from engine.erosion_laws import pack_params as pack_erosion
 
-    law = EROSION_LAWS[scn.model.erosion["law"]]
-    if law.law_id == 0 or scene.erodible is None:
+    law = EROSION[scn.model.erosion.law]
+    if law.name == "none" or scene.erodible is None:
         return None
-    p = pack_erosion(law.params.model_validate(scn.model.erosion), scn.material.rho_s, scn.material.rho_w)
+    p = EROSION.pack(scn.model.erosion, scn.material.rho_s, scn.material.rho_w, scn.material.g)
     n_bed = 1.0 - scn.release.solid_fraction
     return Entrainment(scene.terrain, scene.erodible, law.law_id, p, bed_porosity=n_bed)
 
@@ -233,7 +229,7 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
                      "neighbour_list_builds": int(res.n_neighbour_builds), "threads": int(res.threads)},
         "runout_origin": list(map(float, scene.origin)),
         "spacing_m": scene.spacing,
-        "model": {**choice, "rheology": scn.model.rheology["law"], "integrator": prepare_integrator(scn),
+        "model": {**choice, "rheology": scn.model.rheology.law, "integrator": prepare_integrator(scn),
                   "dimension": scn.scenario.dimension},
         "front": front,
         "warnings": list(getattr(scene, "warnings", [])) + _run_warnings(res, v0),

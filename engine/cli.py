@@ -92,6 +92,13 @@ def cmd_warmup(args) -> int:
     return 0
 
 
+def cmd_schema(args) -> int:
+    from engine.config import scenario_schema
+
+    print(json.dumps(scenario_schema(), indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="runout", description="Debris-flow runout: two-phase SPH with FD pore pressure.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -105,6 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check a scenario and its rasters without running")
     v.add_argument("scenario")
     v.set_defaults(func=cmd_validate)
+    sc = sub.add_parser("schema", help="print the scenario's JSON Schema (every key, law and range)")
+    sc.set_defaults(func=cmd_schema)
     w = sub.add_parser("warmup", help="compile the engine's kernels now (prints the seconds taken)")
     w.add_argument("--quiet", action="store_true", help="print only the total")
     w.set_defaults(func=cmd_warmup)

@@ -12,11 +12,21 @@ import json
 import re
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from engine.errors import ScenarioError
+from engine.law_params import (
+    DRAG,
+    EROSION,
+    RHEOLOGY,
+    DragLaw,
+    ErosionLaw,
+    NoErosionParams,
+    RheologyLaw,
+    VoellmyParams,
+)
 
 
 class _Strict(BaseModel):
@@ -140,54 +150,45 @@ class PorePressureSection(_Strict):
     initial_profile: Literal["linear", "cosine", "uniform"] = Field("cosine", description="Initial excess pore pressure through the depth of the FD columns: cosine (the quarter-cosine model's own shape, eq. 4.56; the default for now), linear p_rel rho' g (h - z) (the same p_rel at every depth, thesis Figure 5-12a) or uniform (the basal value below a drained surface). The cosine model always uses its cosine.")
 
 
-def _check_entry(registry: dict, v: dict, kind: str) -> dict:
-    """Validate a ``{law = name, params...}`` table against a law registry; a bad parameter
-    raises the Params model's own error, so the message names the nested key."""
-    if "law" not in v:
-        raise ValueError("missing key 'law'")
-    if v["law"] not in registry:
-        raise ValueError(f"unknown {kind} '{v['law']}'; known: {', '.join(sorted(registry))}")
-    registry[v["law"]].params.model_validate(v)
+def _law_table(table, v, field: str):
+    """Before the union validates ``v``: a clear error naming ``field`` for a missing or
+    unknown ``law`` (the union's own message would list tags without saying which key)."""
+    if v is not None:
+        table.check_name(v, field)
     return v
 
 
 class ModelSection(_Strict):
     phases: Literal[1, 2, "auto"] = Field("auto", description="1 (mixture), 2 (solid + fluid node sets) or auto.")
-    rheology: dict[str, Any] = Field(default_factory=lambda: {"law": "voellmy", "phi_deg": 30.0, "xi": 1000.0},
-                                     description="Basal law of the mixture / solid: {law = ..., params}.")
-    fluid_rheology: dict[str, Any] | None = Field(None, description="Basal law of the fluid phase (two-phase).")
-    interaction: dict[str, Any] | None = Field(None, description="Drag law between phases (two-phase).")
+    rheology: RheologyLaw = Field(default_factory=lambda: VoellmyParams(phi_deg=30.0, xi=1000.0),
+                                  description="Basal law of the mixture / solid: {law = ..., params}.")
+    fluid_rheology: RheologyLaw | None = Field(None, description="Basal law of the fluid phase (two-phase).")
+    interaction: DragLaw | None = Field(None, description="Drag law between phases (two-phase).")
     pore_pressure: PorePressureSection = Field(default_factory=PorePressureSection)
-    erosion: dict[str, Any] = Field(default_factory=lambda: {"law": "none"}, description="Entrainment law.")
+    erosion: ErosionLaw = Field(default_factory=NoErosionParams, description="Entrainment law.")
     curvature: bool = Field(True, description="Add the centripetal acceleration v^2/r_c to g in the basal normal stress.")
 
-    @field_validator("rheology", "fluid_rheology")
+    @field_validator("rheology", "fluid_rheology", mode="before")
     @classmethod
-    def _law(cls, v, info):
-        if v is None:
-            return v
-        from engine.rheology import LAWS
+    def _law_name(cls, v, info):
+        return _law_table(RHEOLOGY, v, f"model.{info.field_name}")
 
-        _check_entry(LAWS, v, "law")
-        if info.field_name == "fluid_rheology" and not {"fluid", "mixture"} & set(LAWS[v["law"]].phases):
-            raise ValueError(f"law '{v['law']}' is not valid for the fluid phase")
+    @field_validator("interaction", mode="before")
+    @classmethod
+    def _drag_name(cls, v):
+        return _law_table(DRAG, v, "model.interaction")
+
+    @field_validator("erosion", mode="before")
+    @classmethod
+    def _erosion_name(cls, v):
+        return _law_table(EROSION, v, "model.erosion")
+
+    @field_validator("fluid_rheology")
+    @classmethod
+    def _fluid_law(cls, v):
+        if v is not None and not {"fluid", "mixture"} & set(RHEOLOGY[v.law].phases):
+            raise ValueError(f"law '{v.law}' is not valid for the fluid phase")
         return v
-
-    @field_validator("interaction")
-    @classmethod
-    def _drag(cls, v):
-        if v is None:
-            return v
-        from engine.interaction import DRAG_LAWS
-
-        return _check_entry(DRAG_LAWS, v, "drag law")
-
-    @field_validator("erosion")
-    @classmethod
-    def _erosion(cls, v):
-        from engine.erosion_laws import EROSION_LAWS
-
-        return _check_entry(EROSION_LAWS, v, "erosion law")
 
     @model_validator(mode="after")
     def _phases(self):
@@ -274,8 +275,30 @@ class Scenario(_Strict):
         return self
 
 
+_LAW_FIELDS = {"rheology": RHEOLOGY, "fluid_rheology": RHEOLOGY, "interaction": DRAG, "erosion": EROSION}
+
+
 def _loc(err: dict) -> str:
-    return ".".join(str(p) for p in err.get("loc", ()) if not str(p).startswith("function-"))
+    """The dotted key of a pydantic error, without the union's tag after a law field
+    (``model.rheology.voellmy.mu`` -> ``model.rheology.mu``)."""
+    out: list[str] = []
+    for p in err.get("loc", ()):
+        p = str(p)
+        if p.startswith("function-"):
+            continue
+        if out and out[-1] in _LAW_FIELDS and p in _LAW_FIELDS[out[-1]]:
+            continue
+        out.append(p)
+    return ".".join(out)
+
+
+def scenario_schema() -> dict:
+    """The JSON Schema (draft 2020-12) of a scenario: every section and key with its range and
+    units, and each law field as a union on ``law`` listing every law with its own parameters."""
+    schema = Scenario.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema.setdefault("description", "A runout scenario (TOML or JSON); keys may be added, never renamed.")
+    return schema
 
 
 def load_scenario(source: dict | str | Path, base_dir: Path | str | None = None) -> Scenario:

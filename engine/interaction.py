@@ -1,4 +1,4 @@
-"""Drag between the solid and fluid phases (thesis eq. 3.170-3.176; MODEL.md section 4).
+"""Drag between the solid and fluid phases: the Numba kernels (thesis eq. 3.170-3.176).
 
 Every drag law shares one signature::
 
@@ -13,33 +13,22 @@ Every drag law shares one signature::
 The interaction force per unit volume is ``R = C (v_w - v_s)``; per unit area it acts on the
 solid as ``+R h`` and on the fluid as ``-R h``, so the mixture momentum is unchanged. The drag
 is stiff at low permeability (V_T of 1e-4 m/s and below): integrate it with ``relax_pair``,
-which applies it exactly over a step. Laws are looked up by name in ``DRAG_LAWS``; ``law_id``
-selects the branch of the Numba dispatcher ``drag_coeff``.
+which applies it exactly over a step. The laws and their parameter models are the table
+``engine.law_params.DRAG``; ``DRAG_LAWS`` binds each to its kernel and ``law_id`` selects the
+branch of the Numba dispatcher ``drag_coeff``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Literal
 
 import numpy as np
 from numba import njit
-from pydantic import BaseModel, ConfigDict, Field
 
-from engine.rheology import params_union, parse_entry
+from engine.law_params import DRAG
 
 # Index of the first law-specific parameter in the params array.
-Q0 = 3
-
-
-class DragParams(BaseModel):
-    """Base of every drag law's parameter model; ``pack`` gives the float array after Q0."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    def pack(self) -> list[float]:  # pragma: no cover - overridden
-        raise NotImplementedError
+Q0 = DRAG.first
 
 
 @njit(cache=True)
@@ -49,17 +38,6 @@ def _check_porosity(n):
 
 
 # --------------------------------------------------------------------------- darcy
-class DarcyParams(DragParams):
-    """Darcy: ``R = n^2 / k_w (v_w - v_s)``, ``k_w = K / (rho_w g)`` (eq. 3.170-3.173)."""
-
-    law: Literal["darcy"] = "darcy"
-    K: float = Field(
-        ..., gt=0.0, le=1.0,
-        description="K: hydraulic conductivity (m/s), 0 < K <= 1, no default; eq. 3.172-3.173.",
-    )
-
-    def pack(self) -> list[float]:
-        return [self.K]
 
 
 @njit(cache=True, fastmath=False)
@@ -72,23 +50,6 @@ def drag_darcy(n, params):
 
 
 # --------------------------------------------------------------------------- anderson-jackson
-class AndersonJacksonParams(DragParams):
-    """Anderson-Jackson (Pitman-Le): ``R = n (1-n) / (V_T n^m) (rho_s - rho_w) g (v_w - v_s)``
-    (eq. 3.174). Equals Darcy with ``K = equivalent_K(n, V_T, m, rho_s, rho_w)``."""
-
-    law: Literal["anderson_jackson"] = "anderson_jackson"
-    V_T: float = Field(
-        ..., gt=0.0, le=100.0,
-        description="V_T: terminal (settling) velocity (m/s), 0 < V_T <= 100, no default "
-        "(thesis cases 1e-4 to 0.75); eq. 3.174.",
-    )
-    m: float = Field(
-        1.0, ge=0.0, le=10.0,
-        description="m: porosity exponent (-), 0 <= m <= 10, default 1 (thesis dam break); eq. 3.174.",
-    )
-
-    def pack(self) -> list[float]:
-        return [self.V_T, self.m]
 
 
 @njit(cache=True, fastmath=False)
@@ -101,25 +62,6 @@ def drag_anderson_jackson(n, params):
 
 
 # --------------------------------------------------------------------------- kozeny-carman
-class KozenyCarmanParams(DragParams):
-    """Kozeny-Carman: Darcy with ``K = K0 n^3 / (1 - n^2)`` (eq. 3.176), i.e.
-    ``R = (1 - n^2)/n rho_w g / K0 (v_w - v_s)``. The thesis's eq. 3.175 prints
-    ``(1-n^2)/n / K0`` without ``rho_w g``: its K0 is then a permeability ``K0 / (rho_w g)``
-    (L^3 T / M, eq. 3.171-3.172); here K0 is a hydraulic conductivity (m/s) as in Darcy.
-    ``form = "classical"`` uses the textbook ``K = K0 n^3 / (1 - n)^2`` instead."""
-
-    law: Literal["kozeny_carman"] = "kozeny_carman"
-    K0: float = Field(
-        ..., gt=0.0, le=1.0,
-        description="K0: reference hydraulic conductivity (m/s), 0 < K0 <= 1, no default; eq. 3.175-3.176.",
-    )
-    form: Literal["thesis", "classical"] = Field(
-        "thesis",
-        description="form: 'thesis' K = K0 n^3/(1-n^2) (eq. 3.176) or 'classical' K = K0 n^3/(1-n)^2; default thesis.",
-    )
-
-    def pack(self) -> list[float]:
-        return [self.K0, 1.0 if self.form == "classical" else 0.0]
 
 
 @njit(cache=True, fastmath=False)
@@ -133,51 +75,27 @@ def drag_kozeny_carman(n, params):
 
 
 # --------------------------------------------------------------------------- registry
-@dataclass(frozen=True)
-class DragLaw:
-    """One entry of the registry."""
-
-    law_id: int
-    name: str
-    func: object
-    params: type[DragParams]
-    equation: str
-
-
-DRAG_LAWS: dict[str, DragLaw] = {
-    "darcy": DragLaw(0, "darcy", drag_darcy, DarcyParams, "3.170-3.173"),
-    "anderson_jackson": DragLaw(1, "anderson_jackson", drag_anderson_jackson,
-                                AndersonJacksonParams, "3.174"),
-    "kozeny_carman": DragLaw(2, "kozeny_carman", drag_kozeny_carman, KozenyCarmanParams,
-                             "3.175-3.176"),
-}
+DRAG_LAWS = DRAG.bind({
+    "darcy": drag_darcy,
+    "anderson_jackson": drag_anderson_jackson,
+    "kozeny_carman": drag_kozeny_carman,
+})
+_ID = DRAG.ids
+DARCY = _ID["darcy"]
+ANDERSON_JACKSON = _ID["anderson_jackson"]
+KOZENY_CARMAN = _ID["kozeny_carman"]
 
 
 @njit(cache=True)
 def drag_coeff(law_id, n, params):
-    """Dispatch by ``law_id`` (the registry's ids): the drag coefficient C (kg/m3/s)."""
-    if law_id == 0:
+    """Dispatch by ``law_id`` (the ids of ``engine.law_params.DRAG``): the drag coefficient C (kg/m3/s)."""
+    if law_id == DARCY:
         return drag_darcy(n, params)
-    elif law_id == 1:
+    elif law_id == ANDERSON_JACKSON:
         return drag_anderson_jackson(n, params)
-    elif law_id == 2:
+    elif law_id == KOZENY_CARMAN:
         return drag_kozeny_carman(n, params)
     return np.nan
-
-
-def pack_params(p: DragParams, rho_s: float, rho_w: float, g: float) -> np.ndarray:
-    """The float64 params array of the common signature."""
-    return np.array([rho_s, rho_w, g, *p.pack()], dtype=np.float64)
-
-
-def drag_params_union() -> Any:
-    """Discriminated union (on ``law``) over every drag law's Params, for the scenario schema."""
-    return params_union([law.params for law in DRAG_LAWS.values()])
-
-
-def parse_drag(d: dict, field: str) -> DragParams:
-    """Parse a drag law table (``{"law": "anderson_jackson", "V_T": 0.01}``) of ``field``."""
-    return parse_entry(DRAG_LAWS, d, field, "drag law")  # type: ignore[return-value]
 
 
 @njit(cache=True)

@@ -25,16 +25,16 @@ def choose_pore_pressure(scn: Scenario, has_permeable: bool) -> tuple[str, str]:
 
 def relaxation_time(scn: Scenario) -> float | None:
     """Drag relaxation time tau = 1 / (C (1/((1-n) rho_s) + 1/(n rho_w))) at the release porosity."""
-    from engine.interaction import DRAG_LAWS, drag_coeff, pack_params
+    from engine.interaction import drag_coeff
+    from engine.law_params import DRAG
 
     if scn.model.interaction is None:
         return None
     n = 1.0 - scn.release.solid_fraction
     if not 0 < n < 1:
         return None
-    law = DRAG_LAWS[scn.model.interaction["law"]]
-    p = pack_params(law.params.model_validate(scn.model.interaction), scn.material.rho_s,
-                    scn.material.rho_w, scn.material.g)
+    law = DRAG[scn.model.interaction.law]
+    p = DRAG.pack(scn.model.interaction, scn.material.rho_s, scn.material.rho_w, scn.material.g)
     C = float(drag_coeff(law.law_id, n, p))
     rs, rw = scn.material.rho_s, scn.material.rho_w
     return 1.0 / (C * (1.0 / ((1 - n) * rs) + 1.0 / (n * rw)))

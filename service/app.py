@@ -125,6 +125,15 @@ def create_app(settings: Settings | None = None, dispatcher: Any = None, schedul
     app.include_router(jobs)
     app.include_router(ensembles)
 
+    @app.get("/v1/scenario-schema", tags=["scenarios"], summary="The scenario's JSON Schema",
+             description="Every section and key of a scenario with its units and range; each law "
+                         "field (model.rheology, fluid_rheology, interaction, erosion) is a union on "
+                         "`law` listing every law with its own parameters. No key needed.")
+    def scenario_schema() -> dict:
+        from engine.config import scenario_schema as schema
+
+        return schema()
+
     @app.get("/healthz", tags=["health"], summary="Liveness")
     def healthz() -> dict:
         return {"status": "ok", "version": VERSION}

@@ -38,7 +38,8 @@ def submit_job(
     office: Office,
     dtm: Annotated[UploadFile, File(description="Terrain elevation, GeoTIFF in a projected CRS.")],
     release: Annotated[UploadFile, File(description="Release thickness GeoTIFF (any grid/CRS), or GeoJSON polygons.")],
-    scenario: Annotated[str, Form(description="The scenario schema as JSON, file paths left out.")],
+    scenario: Annotated[str, Form(description="The scenario as JSON, file paths left out; its JSON Schema "
+                                              "(every key, law and range) is served at GET /v1/scenario-schema.")],
     permeable: Annotated[UploadFile | None, File(description="Permeable zones GeoTIFF (non-zero = drains).")] = None,
     erodible: Annotated[UploadFile | None, File(description="Erodible bed depth GeoTIFF (m).")] = None,
     rerun: Annotated[bool, Query(description="Run again even if an identical job finished.")] = False,

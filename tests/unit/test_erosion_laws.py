@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from pydantic import TypeAdapter
 
 from engine import erosion_laws as E
+from engine.law_params import EROSION, NoErosionParams
 
 RHO_S, RHO_W = 2650.0, 1000.0
 CASES = {
@@ -21,8 +22,7 @@ CASES = {
 
 
 def packed(name, **over):
-    return E.pack_params(E.parse_erosion({"law": name, **CASES[name], **over}, "test"),
-                         RHO_S, RHO_W)
+    return EROSION.pack(EROSION.parse({"law": name, **CASES[name], **over}, "test"), RHO_S, RHO_W, 9.81)
 
 
 def rate(name, h, speed, tan_theta, prm):
@@ -97,12 +97,12 @@ def test_hungr_volume_growth_closed_form():
 
 def test_parse_erosion():
     with pytest.raises(ValueError) as e:
-        E.parse_erosion({"law": "takahashi"}, "model.erosion")
+        EROSION.parse({"law": "takahashi"}, "model.erosion")
     assert "model.erosion" in str(e.value) and all(n in str(e.value) for n in E.EROSION_LAWS)
     with pytest.raises(ValueError, match="model.erosion"):
-        E.parse_erosion({"law": "hungr", "E_s": -1.0}, "model.erosion")
+        EROSION.parse({"law": "hungr", "E_s": -1.0}, "model.erosion")
     with pytest.raises(ValueError, match="model.erosion"):
-        E.parse_erosion({"law": "egashira", "K": 0.1, "C_star": 0.6, "c": 0.3}, "model.erosion")
-    ta = TypeAdapter(E.erosion_params_union())
-    assert isinstance(ta.validate_python({"law": "none"}), E.NoErosionParams)
-    assert E.parse_erosion({"law": "none"}, "model.erosion").pack() == []
+        EROSION.parse({"law": "egashira", "K": 0.1, "C_star": 0.6, "c": 0.3}, "model.erosion")
+    ta = TypeAdapter(EROSION.union())
+    assert isinstance(ta.validate_python({"law": "none"}), NoErosionParams)
+    assert EROSION.parse({"law": "none"}, "model.erosion").pack() == []

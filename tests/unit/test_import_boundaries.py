@@ -41,3 +41,22 @@ def test_worker_uses_the_engine_through_its_api():
         mods = _imports(f)
         assert not any(m.startswith("engine.solver") or m.startswith("engine.sph") for m in mods), f
         assert not any(m.split(".")[0] == "service" for m in mods), f
+
+
+def test_validating_a_scenario_does_not_load_numba():
+    """The law tables' parameter models sit apart from their kernels (engine/law_params.py):
+    ``load_scenario`` validates every shipped scenario, laws included, without importing Numba."""
+    import subprocess
+    import sys
+
+    code = ("import sys, pathlib\n"
+            "from engine.config import load_scenario\n"
+            "paths = sorted(pathlib.Path('scenarios').glob('*.toml'))\n"
+            "assert paths\n"
+            "for p in paths:\n"
+            "    load_scenario(p)\n"
+            "print(len(paths), 'numba' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    n, loaded = out.stdout.split()
+    assert int(n) >= 5 and loaded == "False", out.stdout
+    assert "numba" not in {m.split(".")[0] for m in _imports(ROOT / "engine" / "law_params.py")}

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from pydantic import TypeAdapter
 
 from engine import interaction as I
+from engine.law_params import DRAG, DarcyParams
 
 RHO_S, RHO_W, G = 2650.0, 1000.0, 9.81
 CASES = {
@@ -21,7 +22,7 @@ CASES = {
 
 
 def packed(name, **over):
-    return I.pack_params(I.parse_drag({"law": name, **CASES[name], **over}, "test"),
+    return DRAG.pack(DRAG.parse({"law": name, **CASES[name], **over}, "test"),
                          RHO_S, RHO_W, G)
 
 
@@ -74,7 +75,7 @@ def test_anderson_jackson_equals_darcy_with_equivalent_K(n, v_t, m):
 def test_kozeny_carman_is_darcy_with_eq_3_176():
     for n in (0.1, 0.3, 0.6):
         k = 1.0e-3 * n**3 / (1 - n**2)
-        c_d = I.drag_coeff(0, n, I.pack_params(I.DarcyParams(K=k), RHO_S, RHO_W, G))
+        c_d = I.drag_coeff(0, n, DRAG.pack(DarcyParams(K=k), RHO_S, RHO_W, G))
         assert I.drag_coeff(2, n, packed("kozeny_carman")) == pytest.approx(c_d, rel=1e-13)
 
 
@@ -82,7 +83,7 @@ def test_kozeny_carman_is_darcy_with_eq_3_176():
 @pytest.mark.parametrize("bad", [{"V_T": 0.0}, {"V_T": -1.0e-3}, {"m": -1.0}, {"V_T": 1.0, "x": 1}])
 def test_bad_params_raise(bad):
     with pytest.raises(ValueError, match="model.interaction"):
-        I.parse_drag({"law": "anderson_jackson", "V_T": 0.01, **bad}, "model.interaction")
+        DRAG.parse({"law": "anderson_jackson", "V_T": 0.01, **bad}, "model.interaction")
 
 
 def test_bad_params_raise_in_kernel():
@@ -103,13 +104,13 @@ def test_porosity_outside_unit_interval_raises(name, n):
         I.equivalent_K(n, 0.01, 1.0, RHO_S, RHO_W)
 
 
-def test_parse_drag_unknown():
+def test_parse_unknown_drag_law():
     with pytest.raises(ValueError) as e:
-        I.parse_drag({"law": "stokes"}, "model.interaction")
+        DRAG.parse({"law": "stokes"}, "model.interaction")
     assert "model.interaction" in str(e.value)
     assert all(name in str(e.value) for name in I.DRAG_LAWS)
-    ta = TypeAdapter(I.drag_params_union())
-    assert isinstance(ta.validate_python({"law": "darcy", "K": 1e-4}), I.DarcyParams)
+    ta = TypeAdapter(DRAG.union())
+    assert isinstance(ta.validate_python({"law": "darcy", "K": 1e-4}), DarcyParams)
 
 
 # --------------------------------------------------------------------------- relax_pair

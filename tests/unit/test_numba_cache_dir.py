@@ -44,7 +44,9 @@ def test_default_is_xdg_cache_home(tmp_path):
     package = ROOT / "engine"
     before = {(p, p.stat().st_mtime_ns) for p in _cache_files(package)}  # left by older versions
     out, _ = _probe({"XDG_CACHE_HOME": str(tmp_path / "xdg")})
-    want = tmp_path / "xdg" / "runout" / "numba"
+    import engine
+
+    want = tmp_path / "xdg" / "runout" / "numba" / engine.source_key()
     assert Path(out["env"]) == want and Path(out["config"]) == want
     files = _cache_files(want)
     assert any("kernels" in p.name for p in files), files
@@ -62,7 +64,9 @@ def test_numba_cache_dir_is_honoured(tmp_path):
 
 def test_numba_imported_first(tmp_path):
     out, _ = _probe({"XDG_CACHE_HOME": str(tmp_path / "xdg")}, "numba")
-    want = tmp_path / "xdg" / "runout" / "numba"
+    import engine
+
+    want = tmp_path / "xdg" / "runout" / "numba" / engine.source_key()
     assert Path(out["config"]) == want
     assert _cache_files(want)
 
@@ -75,3 +79,19 @@ def test_unwritable_falls_back_with_a_warning(tmp_path):
     folder = Path(out["config"])
     assert not str(folder).startswith(str(blocker)) and folder.is_dir()
     assert _cache_files(folder)
+
+
+def test_cache_folder_changes_with_the_sources(tmp_path):
+    """A kernel's cache is checked against its own file only, so the default folder is keyed
+    by a digest of all the engine's sources: editing any of them gives a new folder."""
+    import shutil
+
+    import engine
+
+    copy = tmp_path / "engine"
+    shutil.copytree(ROOT / "engine", copy, ignore=shutil.ignore_patterns("__pycache__"))
+    key = engine.source_key(copy)
+    assert key == engine.source_key(ROOT / "engine")
+    f = copy / "law_params.py"
+    f.write_text(f.read_text() + "\n# edited\n")
+    assert engine.source_key(copy) != key

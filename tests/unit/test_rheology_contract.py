@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from pydantic import TypeAdapter
 
 from engine import rheology as R
+from engine.law_params import RHEOLOGY
 
 G = 9.81
 
@@ -38,8 +39,8 @@ NAMES = sorted(R.LAWS)
 
 
 def packed(name: str, rho: float = 2000.0, rho_b: float | None = None, **over) -> np.ndarray:
-    p = R.parse_law({"law": name, **CASES[name], **over}, "test")
-    return R.pack_params(p, rho, rho if rho_b is None else rho_b, G)
+    p = RHEOLOGY.parse({"law": name, **CASES[name], **over}, "test")
+    return RHEOLOGY.pack(p, rho, rho if rho_b is None else rho_b, G)
 
 
 def tau(name: str, h, speed, p_b, cos_theta, params) -> float:
@@ -72,29 +73,29 @@ def test_params_documented_and_strict(name):
             continue
         assert f.description and "eq." in f.description, (name, fname)
     with pytest.raises(ValueError):
-        R.parse_law({"law": name, **CASES[name], "not_a_param": 1.0}, "model.rheology")
+        RHEOLOGY.parse({"law": name, **CASES[name], "not_a_param": 1.0}, "model.rheology")
 
 
-def test_parse_law_unknown_names_field_and_known_laws():
+def test_parse_unknown_law_names_field_and_known_laws():
     with pytest.raises(ValueError) as e:
-        R.parse_law({"law": "nope"}, "model.fluid_rheology")
+        RHEOLOGY.parse({"law": "nope"}, "model.fluid_rheology")
     msg = str(e.value)
     assert "model.fluid_rheology" in msg and "nope" in msg
     assert all(n in msg for n in R.LAWS)
     with pytest.raises(ValueError, match="model.rheology"):
-        R.parse_law({"phi_deg": 30.0}, "model.rheology")
+        RHEOLOGY.parse({"phi_deg": 30.0}, "model.rheology")
     with pytest.raises(ValueError, match="model.rheology"):
-        R.parse_law({"law": "newtonian", "mu": -1.0}, "model.rheology")
+        RHEOLOGY.parse({"law": "newtonian", "mu": -1.0}, "model.rheology")
 
 
-def test_law_params_union_discriminates():
-    ta = TypeAdapter(R.law_params_union())
+def test_rheology_union_discriminates():
+    ta = TypeAdapter(RHEOLOGY.union())
     for name in NAMES:
         obj = ta.validate_python({"law": name, **CASES[name]})
         assert type(obj) is R.LAWS[name].params
     with pytest.raises(ValueError):
         ta.validate_python({"law": "nope"})
-    assert typing.get_origin(R.law_params_union()) is typing.Annotated
+    assert typing.get_origin(RHEOLOGY.union()) is typing.Annotated
 
 
 # --------------------------------------------------------------------------- at rest

@@ -154,10 +154,10 @@ def test_drag_relaxes_at_closed_form_rate():
     step; 10 steps reach 30 nodes). The mixture momentum stays constant to 1e-12."""
     n = 0.6
     scn = load_scenario(_layer(0.01))
-    from engine.interaction import DRAG_LAWS, pack_params
+    from engine.law_params import DRAG
 
-    law = DRAG_LAWS["anderson_jackson"]
-    params = pack_params(law.params.model_validate(scn.model.interaction), RHO_S, RHO_W, 9.81)
+    law = DRAG["anderson_jackson"]
+    params = DRAG.pack(scn.model.interaction, RHO_S, RHO_W, 9.81)
     C = float(drag_coeff(law.law_id, n, params))
     rate = C * (1.0 / ((1 - n) * RHO_S) + 1.0 / (n * RHO_W))
     dt = 0.1 / rate
