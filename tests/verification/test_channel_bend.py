@@ -208,7 +208,7 @@ def test_flow_stays_within_banks(bend):
     _, n_cell, _ = channel_coords(X, Y)
     sup = SUPPORT[KERNELS["cubic"]] * max(float(sn["hsm"].max()) for sn in snaps)
     outside = np.abs(n_cell) > B / 2 + RAMP + sup
-    for sn, depth in zip(snaps, grids):
+    for sn, depth in zip(snaps, grids, strict=True):
         a = sn["active"]
         _, n, _ = channel_coords(sn["x"][a, 0], sn["x"][a, 1])
         assert np.abs(n).max() <= B / 2 + RAMP, (sn["t"], float(np.abs(n).max()))
