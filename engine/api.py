@@ -93,7 +93,7 @@ def prepare(scn: Scenario, scene: Scene):
     res = scn.numerics.resolved(dim)
     nm = scn.numerics
     num = Numerics(dim=dim, kernel_id=KERNELS[nm.kernel], integrator=res["integrator"], cfl=res["cfl"],
-                   alpha=nm.artificial_viscosity, shepard=nm.height == "shepard", smoothing=nm.smoothing,
+                   alpha=nm.artificial_viscosity, velocity_mixing=nm.velocity_mixing, shepard=nm.height == "shepard", smoothing=nm.smoothing,
                    stop_ke_fraction=nm.stop_ke_fraction, max_steps=nm.max_steps,
                    time_step=nm.time_step, stop_rule=nm.stop_rule, neighbour_skin=nm.neighbour_skin,
                    threads=nm.threads,

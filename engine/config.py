@@ -230,6 +230,7 @@ class NumericsSection(_Strict):
     time_step: Literal["lagrangian", "thesis"] = Field("thesis", description="Time-step rule: lagrangian, h / (wave speed + largest relative speed to a neighbour) and the force condition; thesis, eq. 4.76 (with the advective speed). Both times the CFL number.")
     neighbour_skin: float = Field(0.2, ge=0.0, le=2.0, description="Verlet skin of the neighbour lists as a fraction of the kernel support of the mean smoothing length (-); the lists are rebuilt before any pair could be missed.")
     artificial_viscosity: float = Field(0.3, ge=0.0, le=5.0, description="Monaghan artificial viscosity alpha (-).")
+    velocity_mixing: float = Field(0.0, ge=0.0, le=1000.0, description="c_lat: lateral momentum exchange (-); each step relaxes a node's velocity toward the kernel-weighted mean of its neighbours' at the rate c_lat |v_mean - v| / sqrt(A) (A = M/H, the node's plan area), implicitly; AvaFrame com1DFA's artificial viscosity (viscOption = 1) with its subgridMixingFactor = c_lat (100 there). 0 (default): off. See docs/lateral-spreading.md.")
     height: Literal["shepard", "summation"] = Field("shepard", description="Depth by normalized (eq. 4.80) or plain summation (eq. 4.65).")
     max_steps: int = Field(2_000_000, gt=0, description="Hard cap on time steps.")
     threads: int | None = Field(None, gt=0, description="Numba threads of the run (default: 1 below 20,000 nodes, where a parallel region costs more than it saves and a worker shares the cores with others; all cores above).")

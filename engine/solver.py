@@ -70,6 +70,7 @@ class Numerics:
     integrator: str = "heun"
     cfl: float = 0.25
     alpha: float = 0.3
+    velocity_mixing: float = 0.0  # c_lat of the lateral momentum exchange (0: off)
     shepard: bool = True
     smoothing: str = "constant"
     hsm_max_factor: float = 50.0

@@ -5,7 +5,8 @@ Arrays hold the real particles first (``nreal`` of them) followed by wall ghosts
 summation (eq. 4.65), over the Verlet list; ``pressure_forces``: the symmetric (2nd) form of eq. 4.66 with depth-integrated pressure
 per unit density ``P = 1/2 g_p H^2`` (so ``P/H^2 = g_p/2``), Monaghan artificial
 viscosity, the SPH continuity rate ``dH/dt = sum_j M_j (v_i - v_j).gradW_ij``, and the
-largest relative speed to a neighbour (for the CFL condition, eq. 4.76).
+largest relative speed to a neighbour (for the CFL condition, eq. 4.76); ``mix_velocities``,
+the optional lateral momentum exchange (``numerics.velocity_mixing``, docs/lateral-spreading.md).
 """
 
 from __future__ import annotations
@@ -124,6 +125,59 @@ def pressure_forces(v, M, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, pd
         acc[i, 1] = ay
         dHdt[i] = dh
         vrel[i] = math.sqrt(vr)
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def mix_velocities(x, v, M, H, hsm, active, phase, nreal, kernel_id, dim, c_lat, dt, off, nbr, out):
+    """Velocity mixing, implicit over dt (the sub-grid lateral momentum exchange):
+
+        vbar_i = sum_j A_j W_ij v_j / sum_j A_j W_ij,   f_i = c_lat |vbar_i - v_i| dt / l_i,
+        out_i  = (v_i + f_i vbar_i) / (1 + f_i)
+
+    over node i itself and the active nodes of its phase in its Verlet list ``nbr[off[i]:
+    off[i+1]]`` within the kernel support (wall ghosts left out); A_j = M_j / H_j the node's
+    plan area (1D: its length), l_i = A_i^(1/dim). The relaxation rate c_lat |vbar - v| / l
+    is AvaFrame com1DFA's artificial viscosity (viscOption = 1, c_lat its subgridMixingFactor);
+    the implicit form moves v_i toward vbar_i and never past it, at any dt."""
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        vxi = v[i, 0]
+        vyi = v[i, 1]
+        out[i, 0] = vxi
+        out[i, 1] = vyi
+        if not active[i] or H[i] <= 0.0 or c_lat <= 0.0:
+            continue
+        xi = x[i, 0]
+        yi = x[i, 1]
+        hi = hsm[i]
+        Ai = M[i] / H[i]
+        w = Ai * W(kernel_id, 0.0, hi, dim)
+        sw = w
+        sx = w * vxi
+        sy = w * vyi
+        for k in range(off[i], off[i + 1]):
+            j = nbr[k]
+            if j >= nreal or not active[j] or phase[j] != phase[i] or H[j] <= 0.0:
+                continue
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            r = math.sqrt(dx * dx + dy * dy)
+            hij = 0.5 * (hi + hsm[j])
+            if r >= sup * hij:
+                continue
+            w = M[j] / H[j] * W(kernel_id, r, hij, dim)
+            sw += w
+            sx += w * v[j, 0]
+            sy += w * v[j, 1]
+        if sw <= 0.0:
+            continue
+        bx = sx / sw
+        by = sy / sw
+        du = math.sqrt((bx - vxi) ** 2 + (by - vyi) ** 2)
+        li = Ai if dim == 1 else math.sqrt(Ai)
+        f = c_lat * du * dt / li
+        out[i, 0] = (vxi + f * bx) / (1.0 + f)
+        out[i, 1] = (vyi + f * by) / (1.0 + f)
 
 
 @njit(parallel=True, fastmath=True, cache=True)

@@ -1,5 +1,5 @@
 """What happens to the state after the Runge-Kutta step, in order: walls, interaction drag,
-pore pressure, smoothing length, leaving the terrain, entrainment.
+velocity mixing, pore pressure, smoothing length, leaving the terrain, entrainment.
 
 Each sub-step is ``step(P, rhs0, inc, dt)``: ``P`` already holds the new positions and
 velocities, ``rhs0`` is stage 1 of the step (the state at its start), ``inc`` the
@@ -111,6 +111,30 @@ class Drag:
         if num.dim == 1:
             P.v[:, 1] = 0.0
         self.last_impulse = float(np.abs(self.imp.sum(axis=0)).max())
+
+
+class VelocityMixing:
+    """The optional lateral momentum exchange (``numerics.velocity_mixing`` = c_lat > 0): each
+    node's plan velocity relaxes toward the kernel-weighted mean of its neighbours', implicitly
+    over dt (``sph.mix_velocities``), at the step's new positions; operator-split, first order
+    in dt, like the sub-step of AvaFrame com1DFA's artificial viscosity it reproduces."""
+
+    def __init__(self, model, num):
+        self.model = model
+        self.c_lat = num.velocity_mixing
+        self.kernel_id = num.kernel_id
+        self.dim = num.dim
+        self.out = np.zeros((model.n, 2))
+
+    def __call__(self, P, rhs0, inc, dt):
+        m = self.model
+        nl = m.nl
+        nl.ensure(P.x, P.v, P.hsm, P.active)
+        sph.mix_velocities(P.x, P.v, P.M, P.H, P.hsm, P.active, m.phase, P.n, self.kernel_id, self.dim,
+                           self.c_lat, dt, nl.off, nl.nbr, self.out)
+        P.v[:] = self.out
+        if self.dim == 1:
+            P.v[:, 1] = 0.0
 
 
 class Lagged:
@@ -295,6 +319,8 @@ def pipeline(model, P, phys, num, terrain, walls, entrainment=None) -> list:
         steps.append(Walls(walls))
     if model.two_phase and phys.drag_law >= 0:
         steps.append(Drag(model, phys, num))
+    if num.velocity_mixing > 0.0:
+        steps.append(VelocityMixing(model, num))
     if phys.pore_model == "cosine":
         steps.append(CosinePore(phys, P, model.two_phase))
     elif phys.pore_model == "fd":
