@@ -98,27 +98,30 @@ def bend_terrain() -> Terrain:
     return Terrain(z, float(xs[0]), float(ys[0]), CELL, CELL, "EPSG:32633")
 
 
-def scenario(dtm: str, numerics: dict | None = None) -> dict:
+def scenario(dtm: str, numerics: dict | None = None, mu: float = MU, xi: float = XI,
+             output_interval: float = 1.0) -> dict:
     return {
-        "scenario": {"name": "channel_bend", "end_time": T_END, "output_interval": 1.0},
+        "scenario": {"name": "channel_bend", "end_time": T_END, "output_interval": output_interval},
         "terrain": {"dtm": dtm},
         "release": {"box": {"x": [10.0, 130.0], "y": [-B / 2 + 0.01, B / 2 - 0.01], "thickness": 1.5},
                     "solid_fraction": 1.0},
-        "model": {"rheology": {"law": "voellmy", "mu": MU, "xi": XI}, "pore_pressure": {"model": "none"}},
+        "model": {"rheology": {"law": "voellmy", "mu": mu, "xi": xi}, "pore_pressure": {"model": "none"}},
         "numerics": {"stop_ke_fraction": 0.0, **(numerics or {})},
         "report": {"front_threshold": THRESHOLD},
     }
 
 
-def run_bend(tmp_dir, numerics: dict | None = None):
-    """(scene, snapshots, gridded depth of every output time) of the bend run."""
+def run_bend(tmp_dir, numerics: dict | None = None, mu: float = MU, xi: float = XI,
+             output_interval: float = 1.0):
+    """(scene, snapshots, gridded depth of every output time) of the bend run (other
+    numerics or Voellmy parameters: benchmarks/bench_lateral_spreading.py)."""
     from engine import io
 
     path = tmp_dir / "bend_dtm.tif"
     if not path.exists():
         ter = bend_terrain()
         io.write_geotiff(path, ter.z, ter)
-    scn = load_scenario(scenario(str(path), numerics))
+    scn = load_scenario(scenario(str(path), numerics, mu, xi, output_interval))
     scene = build_scene(scn, None)
     phys, num, P, _ = prepare(scn, scene)
     rec = Recorder(scene.terrain, 2, num.kernel_id, scene.origin, THRESHOLD, phys.rho_b, False,
@@ -129,7 +132,7 @@ def run_bend(tmp_dir, numerics: dict | None = None):
         snaps.append(snap)
         grids.append(rec.grid({**snap, "p_rel": np.zeros_like(snap["h"])})["depth"])
 
-    simulate(P, scene.terrain, scene.walls, phys, num, T_END, 1.0, on_output=on_output)
+    simulate(P, scene.terrain, scene.walls, phys, num, T_END, output_interval, on_output=on_output)
     return scene, snaps, grids
 
 
