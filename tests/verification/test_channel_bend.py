@@ -1,5 +1,7 @@
 """Flow round a channel bend: super-elevation against v^2 B / (g R), and the flow stays
-within its banks (issue 10, item 7; the balance of thesis 2.3.6 across the channel).
+within its banks (issue 10, item 7). The thesis has no bend case: the closed form below is
+the cross-channel balance of the depth-integrated momentum equation, the hydrostatic
+pressure term (eq. 4.66) against the centripetal acceleration.
 
 Terrain (a GeoTIFF written for the test): a rectangular channel of width B = 10 m with a
 level cross-section, on a bed that falls at 18 deg along its centreline: 160 m straight
