@@ -65,15 +65,12 @@ def test_decays_exponentially_at_beta(run):
     e-folds (beta t <= 3)."""
     _, sink, _ = run
     p0 = sink.profiles[0]["pb"]
-    worst = 0.0
-    for p in sink.profiles:
-        if BETA * p["t"] > 3.0 + 1e-9:
-            break
+    checked = [p for p in sink.profiles if BETA * p["t"] <= 3.0 + 1e-9]
+    assert len(checked) >= 10 and BETA * checked[-1]["t"] > 2.5  # the outputs span the three e-folds
+    for p in checked:
         ex = math.exp(-BETA * p["t"])
         err = float(np.abs(p["pb"] / p0 / ex - 1.0).max())
-        worst = max(worst, err)
         assert err < 0.01, f"t = {p['t']:.2f} s (beta t = {BETA * p['t']:.2f}): relative error {err:.3%}"
-    assert worst < 0.01
 
 
 def test_decay_rate_matches_engine_depth(run):
@@ -81,9 +78,9 @@ def test_decay_rate_matches_engine_depth(run):
     layer), dp_b(t) / dp_b(0) = exp(-pi^2 c_v t / (4 h_e^2)) within 0.1 % up to beta t = 3."""
     _, sink, _ = run
     p0 = sink.profiles[0]["pb"]
-    for p in sink.profiles[1:]:
-        if BETA * p["t"] > 3.0 + 1e-9:
-            break
+    checked = [p for p in sink.profiles[1:] if BETA * p["t"] <= 3.0 + 1e-9]
+    assert len(checked) >= 10
+    for p in checked:
         h_e = p["h"]
         ex = np.exp(-math.pi ** 2 * C_V * p["t"] / (4 * h_e ** 2))
         err = float(np.abs(p["pb"] / p0 / ex - 1.0).max())
