@@ -39,7 +39,7 @@ class Segment(_Strict):
 
 
 class TerrainSection(_Strict):
-    dtm: str | None = Field(None, description="GeoTIFF of terrain elevation (m), any projected CRS; path relative to the scenario file.")
+    dtm: str | None = Field(None, description="Raster of terrain elevation (m) in any format GDAL reads (GeoTIFF, ESRI ASCII grid with its .prj, ...), any projected CRS; path relative to the scenario file.")
     kind: Literal["plane", "incline_to_flat", "flume", "channel"] | None = Field(
         None, description="Generated terrain (instead of dtm); descends toward +x, x = 0 at the top.")
     slope_deg: float = Field(30.0, ge=0.0, lt=80.0, description="Slope of the incline (deg).")
@@ -52,7 +52,7 @@ class TerrainSection(_Strict):
     side_walls: bool | None = Field(None, description="Walls along the sides of a generated terrain (default: true for flume).")
     end_walls: bool = Field(False, description="Walls across the top (x = 0) and the bottom end of a generated terrain.")
     margin: float = Field(0.0, ge=0.0, description="Extra flat terrain beyond the bottom end (m).")
-    crs: str = Field("EPSG:32633", description="CRS written to the outputs of a generated terrain (its x, y are taken as that CRS's coordinates).")
+    crs: str | None = Field(None, description="CRS ('EPSG:<code>', WKT or PROJJSON) written to the outputs of a generated terrain (its x, y are taken as that CRS's coordinates; default EPSG:32633); given with a dtm, the CRS assigned to a DTM that has none (refused, naming both, where the DTM has another).")
     channel_depth: float = Field(5.0, ge=0.0, description="channel: depth of the V/U channel cut (m).")
     channel_width: float = Field(20.0, gt=0.0, description="channel: width of the channel (m).")
 
@@ -60,6 +60,8 @@ class TerrainSection(_Strict):
     def _one(self):
         if (self.dtm is None) == (self.kind is None):
             raise ValueError("terrain.dtm: give exactly one of terrain.dtm (a GeoTIFF) or terrain.kind (generated)")
+        if self.kind is not None and self.crs is None:
+            self.crs = "EPSG:32633"
         if self.kind == "flume" and not self.segments:
             raise ValueError("terrain.segments: a flume needs at least one segment")
         return self
@@ -79,10 +81,23 @@ class Box(_Strict):
         return v
 
 
+class VectorSource(_Strict):
+    """A vector file with the layer and attribute to read (engine/gis.py)."""
+
+    file: str = Field(..., description="Vector file (Shapefile, GeoPackage, GeoJSON, FlatGeobuf, or one of them zipped); path relative to the scenario file.")
+    layer: str | None = Field(None, description="Layer to read (a GeoPackage may hold several).")
+    field: str | None = Field(None, description="Attribute holding each feature's value (depth, height, m).")
+    value: float | None = Field(None, description="One value for every feature (instead of field).")
+    crs: str | None = Field(None, description="CRS of a file that has none (a Shapefile without .prj): 'EPSG:<code>', WKT or PROJJSON.")
+
+
 class ReleaseSection(_Strict):
-    raster: str | None = Field(None, description="GeoTIFF of release thickness normal to the bed (m); any grid, resampled to the DTM.")
-    polygon: str | None = Field(None, description="GeoJSON of release polygons (with `thickness`, or a per-feature property `thickness`).")
+    raster: str | None = Field(None, description="Raster of release thickness normal to the bed (m) in any format GDAL reads; any grid, resampled to the DTM.")
+    polygon: str | None = Field(None, description="Release polygons: GeoJSON, Shapefile, GeoPackage, FlatGeobuf (or zipped); thickness from release.thickness_field, a per-feature attribute `thickness`, or release.thickness.")
     thickness: float | None = Field(None, description="Thickness (m, normal to the bed) for a polygon release.")
+    thickness_field: str | None = Field(None, description="Attribute of the release polygons holding each one's thickness (m, > 0).")
+    layer: str | None = Field(None, description="Layer of release.polygon to read (a GeoPackage may hold several).")
+    crs: str | None = Field(None, description="CRS of a release file that has none (a Shapefile without .prj, a GeoJSON in projected coordinates, a raster without CRS): 'EPSG:<code>', WKT or PROJJSON.")
     box: Box | None = Field(None, description="A rectangular release {x=[..], y=[..], thickness}.")
     solid_fraction: float = Field(0.6, gt=0.0, le=1.0, description="1 - n: volumetric solid fraction (-), 0 < c <= 1.")
     p_rel: float = Field(0.0, ge=0.0, le=1.5, description="Initial excess basal pore pressure / (rho' g h) (-); 1 = liquefied.")
@@ -107,10 +122,10 @@ class Wall(_Strict):
 
 
 class ZonesSection(_Strict):
-    permeable: str | list[Box] | float | None = Field(None, description="Where the base drains: a raster (non-zero = permeable), boxes, or a number (non-zero: the whole DTM drains).")
-    erodible_depth: str | list[Box] | float | None = Field(None, description="Erodible bed depth (m): a raster, boxes (thickness = depth), or a number >= 0 (uniform over the DTM).")
-    walls: list[Wall] = Field(default_factory=list, description="Straight wall segments (1D: from[0] is the wall's x).")
-    obstacles: list[Box] = Field(default_factory=list, description="Plates or sills raising the terrain: boxes whose thickness is the height (m).")
+    permeable: str | VectorSource | list[Box] | float | None = Field(None, description="Where the base drains: a raster (non-zero = permeable), polygons (a vector file: inside drains), boxes, or a number (non-zero: the whole DTM drains).")
+    erodible_depth: str | VectorSource | list[Box] | float | None = Field(None, description="Erodible bed depth (m): a raster, polygons (attribute `depth`, or {file, field} / {file, value}), boxes (thickness = depth), or a number >= 0 (uniform over the DTM).")
+    walls: list[Wall] | str | VectorSource = Field(default_factory=list, description="Straight wall segments (1D: from[0] is the wall's x), or a vector file of lines (each segment a wall; 2D).")
+    obstacles: list[Box] | str | VectorSource = Field(default_factory=list, description="Plates or sills raising the terrain: boxes whose thickness is the height (m), or polygons of a vector file (attribute `height`, or {file, field} / {file, value}; 2D).")
 
 
 # --------------------------------------------------------------------------- [material]
@@ -252,6 +267,26 @@ class ReportSection(_Strict):
     snapshots: bool = Field(True, description="Write snapshots.nc (the gridded depth, speed and pore pressure of every output time, streamed to disk during the run; 1D runs add the node profiles). false: no snapshots.nc, every other product is written; the output cost then does not grow with the number of output times.")
 
 
+class ObservedSection(_Strict):
+    """An observed event to score every run against (engine/scores.py)."""
+
+    polygon: str | None = Field(None, description="Observed deposit or affected area: polygons of a vector file (Shapefile, GeoPackage, GeoJSON, FlatGeobuf, zipped).")
+    depth: str | None = Field(None, description="Observed deposit depth raster (m), any format GDAL reads; its footprint is depth > observed.threshold.")
+    threshold: float = Field(0.0, ge=0.0, description="Observed depth (m) above which a cell is in the observed footprint (observed.depth).")
+    layer: str | None = Field(None, description="Layer of observed.polygon (a GeoPackage may hold several).")
+    crs: str | None = Field(None, description="CRS of an observed file that has none: 'EPSG:<code>', WKT or PROJJSON.")
+    thalweg: str | VectorSource | None = Field(None, description="A line down the path (vector file): runout measured along it (AIMEC-like).")
+    corridor_width: float = Field(100.0, gt=0.0, description="Full width (m) of the corridor about the thalweg whose footprint cells are projected on it.")
+    footprint: Literal["max_depth", "deposit_depth"] = Field("max_depth", description="Which simulated raster makes the simulated footprint: the peak flow depth (affected area) or the final deposit.")
+    simulated_threshold: float | None = Field(None, gt=0.0, description="Simulated depth (m) above which a cell is in the simulated footprint; default report.front_threshold.")
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.polygon is None) == (self.depth is None):
+            raise ValueError("observed.polygon: give exactly one of observed.polygon or observed.depth")
+        return self
+
+
 class Scenario(_Strict):
     scenario: ScenarioSection
     terrain: TerrainSection
@@ -261,9 +296,12 @@ class Scenario(_Strict):
     model: ModelSection = Field(default_factory=ModelSection)
     numerics: NumericsSection = Field(default_factory=NumericsSection)
     report: ReportSection = Field(default_factory=ReportSection)
+    observed: ObservedSection | None = Field(None, description="An observed event: every run writes scores.json against it.")
 
     @model_validator(mode="after")
     def _cross(self):
+        if self.observed is not None and self.scenario.dimension != 2:
+            raise ValueError("observed.polygon: scores against an observed event need scenario.dimension = 2")
         two = self.model.phases == 2 or (self.model.phases == "auto" and self.model.interaction is not None)
         if two and not (0.0 < 1.0 - self.release.solid_fraction < 1.0):
             raise ValueError("release.solid_fraction: a two-phase run needs a porosity 1 - solid_fraction in (0, 1)")

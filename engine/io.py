@@ -1,4 +1,4 @@
-"""GeoTIFF / GeoJSON / NetCDF / PNG in and out (the only engine module using rasterio/xarray).
+"""Rasters (any format GDAL reads) / NetCDF / PNG in and out (rasterio/xarray; vectors: engine/gis.py).
 
 Rasters are handed to the numerics south-up (row 0 = smallest y); files are north-up.
 Output GeoTIFFs are Cloud Optimized (COG driver: tiled, DEFLATE-compressed, overviews)
@@ -7,7 +7,6 @@ on the DTM's CRS and grid with a nodata value.
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from pathlib import Path
@@ -34,13 +33,18 @@ def _open(path: Path, field: str):
         raise InputRasterError(f"not a readable raster ({e})", field=field) from None
 
 
-def read_dtm(path: Path, field: str = "terrain.dtm") -> Terrain:
-    """A DTM GeoTIFF as a ``Terrain``; requires a projected CRS and a north-up grid."""
+def read_dtm(path: Path, field: str = "terrain.dtm", crs: str | None = None) -> Terrain:
+    """A DTM raster (any format GDAL reads) as a ``Terrain``; requires a projected CRS, its own
+    or ``crs`` (``terrain.crs``) assigned where it has none, and a north-up grid."""
+    from engine.gis import crs_of_raster
+
     with _open(path, field) as ds:
-        if ds.crs is None:
-            raise InputRasterError("the DTM has no CRS; a projected CRS is required", field=field)
-        if not ds.crs.is_projected:
-            raise InputRasterError(f"the DTM's CRS ({ds.crs}) is not projected; reproject it to metres", field=field)
+        ds_crs = crs_of_raster(ds.crs, crs, field, "terrain.crs")
+        if ds_crs is None:
+            raise InputRasterError("the DTM has no CRS; a projected CRS is required (an ESRI ASCII grid "
+                                   "takes it from its .prj; or give terrain.crs)", field=field)
+        if not ds_crs.is_projected:
+            raise InputRasterError(f"the DTM's CRS ({ds_crs}) is not projected; reproject it to metres", field=field)
         tr = ds.transform
         if tr.b != 0 or tr.d != 0:
             raise InputRasterError("rotated rasters are not supported", field=field)
@@ -50,7 +54,7 @@ def read_dtm(path: Path, field: str = "terrain.dtm") -> Terrain:
             z = ds.read(1, masked=True).astype(np.float64)
         except Exception as e:  # noqa: BLE001 - GDAL read errors of corrupt files
             raise InputRasterError(f"cannot read the DTM's pixels ({e})", field=field) from None
-        crs = ds.crs.to_string()
+        crs = ds_crs.to_string()
     dx = abs(tr.a)
     dy = abs(tr.e)
     mask = np.ma.getmaskarray(z) | ~np.isfinite(z.filled(np.nan))
@@ -89,19 +93,25 @@ def transform_of(ter: Terrain):
     return Affine(ter.dx, 0.0, ter.x0 - 0.5 * ter.dx, 0.0, -ter.dy, top)
 
 
-def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "bilinear") -> np.ndarray:
-    """A raster (any CRS and grid) reprojected onto the terrain grid, south-up; nodata -> 0."""
+def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "bilinear",
+                 crs: str | None = None, crs_key: str | None = None) -> np.ndarray:
+    """A raster (any format GDAL reads, any CRS and grid) reprojected onto the terrain grid,
+    south-up; nodata -> 0. ``crs`` (the scenario's ``crs_key``) is assigned where it has none."""
     from rasterio.crs import CRS
     from rasterio.warp import Resampling, reproject
 
+    from engine.gis import crs_of_raster
+
     with _open(path, field) as ds:
-        if ds.crs is None:
-            raise InputRasterError("the raster has no CRS", field=field)
+        src_crs = crs_of_raster(ds.crs, crs, field, crs_key or field.rsplit(".", 1)[0] + ".crs")
+        if src_crs is None:
+            hint = f"; give {crs_key}" if crs_key else ""
+            raise InputRasterError(f"the raster has no CRS{hint}", field=field)
         try:
             src = ds.read(1, masked=True).astype(np.float64)
         except Exception as e:  # noqa: BLE001
             raise InputRasterError(f"cannot read the raster's pixels ({e})", field=field) from None
-        src_tr, src_crs = ds.transform, ds.crs
+        src_tr = ds.transform
     src_f = src.filled(np.nan)
     ny, nx = ter.z.shape
     dst = np.full((ny, nx), np.nan)
@@ -110,44 +120,6 @@ def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "biline
               src_nodata=np.nan, dst_nodata=np.nan)
     dst = np.nan_to_num(dst, nan=0.0)
     return dst[::-1].copy()
-
-
-def read_polygons_to_grid(path: Path, ter: Terrain, thickness: float | None, field: str) -> np.ndarray:
-    """GeoJSON polygons rasterized on the terrain grid (value: thickness), south-up.
-
-    The GeoJSON CRS is WGS 84 (RFC 7946) unless a legacy ``crs`` member names another.
-    A feature property ``thickness`` overrides the scenario's ``release.thickness``.
-    """
-    from rasterio.crs import CRS
-    from rasterio.features import rasterize
-    from rasterio.warp import transform_geom
-
-    p = Path(path)
-    if not p.is_file():
-        raise InputRasterError(f"file not found: {p}", field=field)
-    try:
-        gj = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise InputRasterError(f"not valid GeoJSON ({e})", field=field) from None
-    src_crs = "EPSG:4326"
-    if isinstance(gj.get("crs"), dict):
-        src_crs = gj["crs"].get("properties", {}).get("name", src_crs)
-    feats = gj.get("features") if gj.get("type") == "FeatureCollection" else [gj]
-    shapes = []
-    for k, f in enumerate(feats or []):
-        geom = f.get("geometry") if f.get("type") == "Feature" else f
-        if not geom or geom.get("type") not in ("Polygon", "MultiPolygon"):
-            raise InputRasterError(f"feature {k} is not a polygon", field=field)
-        th = (f.get("properties") or {}).get("thickness", thickness)
-        if th is None or not float(th) > 0:
-            raise InputRasterError(f"feature {k}: thickness missing or not > 0", field="release.thickness")
-        g = transform_geom(CRS.from_user_input(src_crs), CRS.from_user_input(ter.crs), geom)
-        shapes.append((g, float(th)))
-    if not shapes:
-        raise InputRasterError("no polygons", field=field)
-    ny, nx = ter.z.shape
-    out = rasterize(shapes, out_shape=(ny, nx), transform=transform_of(ter), fill=0.0, dtype="float64")
-    return out[::-1].copy()
 
 
 def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NODATA,

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from engine import io
-from engine.config import Box, Scenario
+from engine import gis, io
+from engine.config import Box, Scenario, VectorSource
 from engine.errors import InputRasterError, ScenarioError
 from engine.terrain import Terrain, generate
 
@@ -50,7 +50,7 @@ def load_terrain(scn: Scenario, base: Path | None) -> Terrain:
     t = scn.terrain
     dim = scn.scenario.dimension
     if t.dtm is not None:
-        ter = io.read_dtm(_path(base, t.dtm))
+        ter = io.read_dtm(_path(base, t.dtm), crs=t.crs)
         if dim == 1:
             # a profile: the row through the middle of the DTM
             ny = ter.z.shape[0]
@@ -72,14 +72,20 @@ def _boxes_grid(boxes: list[Box], ter: Terrain, dim: int) -> np.ndarray:
     return g
 
 
-def _zone(value, ter: Terrain, base, field: str, dim: int) -> np.ndarray | None:
+def _zone(value, ter: Terrain, base, field: str, dim: int, warnings: list | None = None) -> np.ndarray | None:
     if value is None:
         return None
     if isinstance(value, (int, float)):
         if not np.isfinite(value):
             raise ScenarioError("must be a finite number", field=field)
         return np.full(ter.z.shape, float(value))  # uniform over the DTM
-    if isinstance(value, str):
+    if isinstance(value, VectorSource) or (isinstance(value, str) and gis.is_vector(value)):
+        attr = "depth" if field == "zones.erodible_depth" else None
+        g = gis.zone_grid(_path(base, gis.source_of(value)[0]), value, ter, field, attr,
+                          positive=field != "zones.erodible_depth", warnings=warnings if warnings is not None else [])
+        if not (g != 0).any():
+            raise InputRasterError("the zone's polygons do not overlap the DTM", field=field)
+    elif isinstance(value, str):
         g = io.read_to_grid(_path(base, value), ter, field, resampling="nearest")
         if not (g != 0).any():
             raise InputRasterError("the zone raster does not overlap the DTM (or is all zero)", field=field)
@@ -96,7 +102,14 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     base = Path(base) if base is not None else None
     dim = scn.scenario.dimension
     ter = load_terrain(scn, base)
-    if scn.zones.obstacles:
+    warnings: list[str] = []
+    if isinstance(scn.zones.obstacles, (str, VectorSource)):
+        if dim != 2:
+            raise ScenarioError("obstacles from a vector file need scenario.dimension = 2", field="zones.obstacles")
+        ter.z = ter.z + gis.zone_grid(_path(base, gis.source_of(scn.zones.obstacles)[0]), scn.zones.obstacles, ter,
+                                      "zones.obstacles", "height", positive=True, warnings=warnings)
+        ter.update_derivatives()
+    elif scn.zones.obstacles:
         x0, x1, y0, y1 = ter.extent()
         for k, b in enumerate(scn.zones.obstacles):
             if b.x[1] < x0 or b.x[0] > x1 or (dim == 2 and (b.y[1] < y0 or b.y[0] > y1)):
@@ -116,11 +129,11 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
             raise ScenarioError("the release box extends beyond the DTM", field="release.box")
         rel_grid = _boxes_grid([b], ter, dim)
     elif r.raster is not None:
-        rel_grid = io.read_to_grid(_path(base, r.raster), ter, "release.raster")
+        rel_grid = io.read_to_grid(_path(base, r.raster), ter, "release.raster", crs=r.crs, crs_key="release.crs")
         if (rel_grid < 0).any():
             raise InputRasterError("negative release thickness", field="release.raster")
     else:
-        rel_grid = io.read_polygons_to_grid(_path(base, r.polygon), ter, r.thickness, "release.polygon")
+        rel_grid = gis.release_grid(_path(base, r.polygon), ter, r, warnings)
     if r.box is None and not (rel_grid > 0).any():
         raise InputRasterError("the release lies outside the DTM (no cell with thickness > 0)",
                                field="release.raster" if r.raster else "release.polygon")
@@ -146,7 +159,8 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
         ext_y = by[1] - by[0]
         area = len(xs_i) * ter.dx * (ter.dy if dim == 2 else 1.0)
     small = min(ext_x, ext_y) if dim == 2 else ext_x
-    s, warnings = _spacing(scn, nres, ter, dim, area, small)
+    s, sp_warnings = _spacing(scn, nres, ter, dim, area, small)
+    warnings.extend(sp_warnings)
     if s > small:
         raise ScenarioError(f"spacing {s:g} m is larger than the release ({small:g} m across)",
                             field="numerics.spacing")
@@ -178,14 +192,18 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     M = cell_area * H0
     # --- zones and walls
     z = scn.zones
-    drained = _zone(z.permeable, ter, base, "zones.permeable", dim)
+    drained = _zone(z.permeable, ter, base, "zones.permeable", dim, warnings)
     if drained is not None:
         drained = (drained > 0).astype(np.int8)
-    erod = _zone(z.erodible_depth, ter, base, "zones.erodible_depth", dim)
+    erod = _zone(z.erodible_depth, ter, base, "zones.erodible_depth", dim, warnings)
     if erod is not None and (erod < 0).any():
         raise InputRasterError("negative erodible depth", field="zones.erodible_depth")
     walls = list(ter.walls)
-    for w in z.walls:
+    if isinstance(z.walls, (str, VectorSource)):
+        if dim != 2:
+            raise ScenarioError("walls from a vector file need scenario.dimension = 2", field="zones.walls")
+        walls.extend(gis.wall_segments(_path(base, gis.source_of(z.walls)[0]), z.walls, ter, warnings))
+    for w in (z.walls if isinstance(z.walls, list) else []):
         if dim == 1:
             walls.append((w.start[0], -1e9, w.start[0], 1e9))
         else:

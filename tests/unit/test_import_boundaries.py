@@ -1,4 +1,5 @@
-"""Dependencies point one way (HOUSE_STYLE 6): rasterio and xarray only in engine/io.py;
+"""Dependencies point one way (HOUSE_STYLE 6): rasterio and xarray only in engine/io.py
+(rasters) and engine/gis.py (vector files and CRSs);
 the engine never imports the service or the worker; the service never imports the numerics
 (engine.solver, numba) nor the worker's Celery tasks module directly at import time."""
 
@@ -22,7 +23,7 @@ def _imports(path: Path) -> set[str]:
 def test_engine_io_boundary():
     for f in (ROOT / "engine").glob("*.py"):
         mods = _imports(f)
-        if f.name != "io.py":
+        if f.name not in ("io.py", "gis.py"):
             assert not any(m.split(".")[0] in ("rasterio", "xarray", "h5netcdf", "affine") for m in mods), f
         if f.name == "cli.py":
             continue  # the `runout` entry point registers the service's subcommands (lazily)
