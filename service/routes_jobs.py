@@ -37,10 +37,10 @@ def submit_job(
     response: Response,
     office: Office,
     dtm: Annotated[UploadFile, File(description="Terrain elevation, GeoTIFF in a projected CRS.")],
-    release: Annotated[UploadFile, File(description="Release thickness GeoTIFF (any grid/CRS), or GeoJSON polygons.")],
+    release: Annotated[UploadFile, File(description="Release thickness GeoTIFF (any grid/CRS), or polygons: GeoJSON, GeoPackage (release.layer), FlatGeobuf or a zipped Shapefile.")],
     scenario: Annotated[str, Form(description="The scenario schema as JSON, file paths left out.")],
-    permeable: Annotated[UploadFile | None, File(description="Permeable zones GeoTIFF (non-zero = drains).")] = None,
-    erodible: Annotated[UploadFile | None, File(description="Erodible bed depth GeoTIFF (m).")] = None,
+    permeable: Annotated[UploadFile | None, File(description="Permeable zones GeoTIFF (non-zero = drains), or polygons (a vector file as for release).")] = None,
+    erodible: Annotated[UploadFile | None, File(description="Erodible bed depth GeoTIFF (m), or polygons with a depth attribute (a vector file as for release).")] = None,
     rerun: Annotated[bool, Query(description="Run again even if an identical job finished.")] = False,
 ) -> dict:
     ctx = request.app.state.ctx

@@ -62,12 +62,35 @@ class Upload:
     file: IO[bytes]
 
 
+# vector uploads: file kind -> suffix the engine reads it by (engine/gis.py)
+VECTOR_KINDS = {"json": "geojson", "zip": "zip", "gpkg": "gpkg", "fgb": "fgb"}
+VECTOR_PARTS = {"release", "permeable", "erodible"}
+
+
 def _kind(head: bytes) -> str:
     if head[:4] in TIFF_MAGIC:
         return "tiff"
     if head.lstrip()[:1] == b"{":
         return "json"
+    if head[:4] == b"PK\x03\x04":  # a zipped Shapefile (or GeoPackage, GeoJSON)
+        return "zip"
+    if head[:8] == b"SQLite f":  # GeoPackage
+        return "gpkg"
+    if head[:3] == b"fgb":  # FlatGeobuf
+        return "fgb"
     return "other"
+
+
+def _set_input(raw: dict, sec: str, key: str, path: str) -> None:
+    """Point the scenario key at the saved upload; a ``{layer, field, ...}`` table given for it
+    (zones from a vector file) gets the path as its ``file``."""
+    if not isinstance(raw.get(sec, {}), dict):
+        raise Unprocessable("must be a table", field=sec)
+    cur = raw.setdefault(sec, {}).get(key)
+    if isinstance(cur, dict):
+        cur["file"] = path
+    else:
+        raw[sec][key] = path
 
 
 def _save(up: Upload, dest: Path, limit_bytes: int) -> dict:
@@ -94,9 +117,10 @@ def parse_scenario(text: str) -> dict:
     if not isinstance(data, dict):
         raise Unprocessable("must be a JSON object (the scenario schema without file paths)", field="scenario")
     for sec, key in PATH_KEYS:
-        if isinstance(data.get(sec), dict) and isinstance(data[sec].get(key), str):
+        v = data[sec].get(key) if isinstance(data.get(sec), dict) else None
+        if isinstance(v, str) or (isinstance(v, dict) and "file" in v):
             raise Unprocessable("file paths are set from the uploaded parts; leave this key out",
-                                field=f"{sec}.{key}")
+                                field=f"{sec}.{key}" + (".file" if isinstance(v, dict) else ""))
     return data
 
 
@@ -110,7 +134,7 @@ def _release_geojson(path: Path, scenario: dict) -> None:
                             field="release", type_="input_raster_error")
     feats = gj.get("features", [gj] if gj.get("type") == "Feature" else [])
     rel = scenario.setdefault("release", {})
-    if rel.get("thickness") is None:
+    if rel.get("thickness") is None and rel.get("thickness_field") is None:
         th = [((f or {}).get("properties") or {}).get("thickness") for f in feats]
         if not th or any(not isinstance(t, (int, float)) for t in th):
             raise Unprocessable("give release.thickness in the scenario or a numeric 'thickness' property on every feature",
@@ -192,17 +216,18 @@ def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str
             head = up.file.read(8)
             up.file.seek(0)
             kind = _kind(head)
-            if up.part == "release" and kind == "json":
-                name, key = "release.geojson", "polygon"
+            if up.part in VECTOR_PARTS and kind in VECTOR_KINDS:
+                name = f"{up.part}.{VECTOR_KINDS[kind]}"
+                if up.part == "release":
+                    key = "polygon"
             elif kind != "tiff":
-                what = "a GeoTIFF or GeoJSON" if up.part == "release" else "a GeoTIFF"
+                what = ("a GeoTIFF, or vectors as GeoJSON, GeoPackage, FlatGeobuf or a zipped Shapefile"
+                        if up.part in VECTOR_PARTS else "a GeoTIFF")
                 raise Unprocessable(f"not {what} (file starts with {head[:4]!r})", field=up.part,
                                     type_="input_raster_error")
             inputs[up.part] = _save(up, stage / "inputs" / name, limit)
-            if not isinstance(raw.get(sec, {}), dict):
-                raise Unprocessable("must be a table", field=sec)
-            raw.setdefault(sec, {})[key] = f"inputs/{name}"
-            if key == "polygon":
+            _set_input(raw, sec, key, f"inputs/{name}")
+            if key == "polygon" and kind == "json":
                 _release_geojson(stage / "inputs" / name, raw)
         scn = _engine(load_scenario, raw, stage)
         info = inspect_scenario(settings, scn, stage)

@@ -333,3 +333,82 @@ def test_cli_registers_subcommands():
     a = p.parse_args(["worker", "--concurrency", "2", "--loglevel", "debug"])
     assert a.concurrency == 2 and a.loglevel == "debug" and callable(a.func)
     assert callable(p.parse_args(["beat"]).func)
+
+
+# ----------------------------------------------------------------------------- vector uploads
+def _zipped_release_shapefile(d: Path, with_prj: bool = True) -> bytes:
+    """The service tests' release square as a Shapefile (attribute ``thick``), zipped."""
+    import io
+    import zipfile
+
+    import numpy as np
+    import shapely
+    from pyogrio.raw import write
+
+    sq = shapely.box(R.X0 + 10.0, R.Y0 - 30.0, R.X0 + 20.0, R.Y0 - 20.0)
+    write(d / "rel.shp", np.array([shapely.to_wkb(sq)], dtype=object), field_data=[np.array([1.0])],
+          fields=["thick"], geometry_type="Polygon", crs=R.CRS, driver="ESRI Shapefile")
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for ext in (".shp", ".shx", ".dbf", ".cpg") + ((".prj",) if with_prj else ()):
+            if (d / f"rel{ext}").exists():
+                z.write(d / f"rel{ext}", f"rel{ext}")
+    return buf.getvalue()
+
+
+def test_zipped_shapefile_and_geopackage_uploads(tmp_path):
+    """A zipped Shapefile release (thickness from an attribute) runs like the GeoTIFF release of
+    the same square; one without its .prj, or a GeoPackage layer that does not exist, is a 422
+    naming the key, and nothing is left in the store."""
+    import numpy as np
+    import shapely
+    from fastapi.testclient import TestClient
+    from pyogrio.raw import write
+
+    from service.app import create_app
+
+    s = Settings(job_store=tmp_path / "store", api_keys="north=k", local=True, beat_tick_s=60)
+    d = tmp_path / "in"
+    d.mkdir()
+    dtm, rel = R.write_dtm(d / "dtm.tif"), R.write_release(d / "r.tif")
+    zipped = _zipped_release_shapefile(d)
+    sq = shapely.box(R.X0 + 10.0, R.Y0 - 30.0, R.X0 + 20.0, R.Y0 - 20.0)
+    write(d / "rel.gpkg", np.array([shapely.to_wkb(sq)], dtype=object), field_data=[], fields=[],
+          geometry_type="Polygon", crs=R.CRS, driver="GPKG", layer="release_areas")
+    scn_attr = json.loads(json.dumps(R.SCENARIO))
+    scn_attr["release"]["thickness_field"] = "thick"
+
+    def job(c, release: tuple, scn: dict) -> dict:
+        r = c.post("/v1/jobs", files={"dtm": ("dtm.tif", dtm.read_bytes()), "release": release},
+                   data={"scenario": json.dumps(scn)})
+        if r.status_code != 202:
+            return {"http": r.status_code, **r.json()}
+        jid = r.json()["id"]
+        t0 = time.time()
+        while (st := c.get(f"/v1/jobs/{jid}").json())["status"] not in ("successful", "failed") and time.time() - t0 < 60:
+            time.sleep(0.1)
+        return st
+
+    with TestClient(create_app(s), headers={"X-API-Key": "k"}) as c:
+        ref = job(c, ("r.tif", rel.read_bytes()), R.SCENARIO)
+        shp = job(c, ("release.zip", zipped), scn_attr)
+        assert ref["status"] == shp["status"] == "successful", (ref, shp)
+        v0 = ref["summary"]["volume_initial_m3"]
+        assert shp["summary"]["volume_initial_m3"] == pytest.approx(v0, rel=0.05)
+        scn_layer = json.loads(json.dumps(R.SCENARIO))
+        scn_layer["release"].update(layer="release_areas", thickness=1.0)
+        gp = job(c, ("rel.gpkg", (d / "rel.gpkg").read_bytes()), scn_layer)
+        assert gp["status"] == "successful", gp
+        assert gp["summary"]["volume_initial_m3"] == pytest.approx(v0, rel=0.05)
+        n_jobs = len(list((tmp_path / "store" / "jobs").iterdir()))
+        bad = job(c, ("release.zip", _zipped_release_shapefile(d, with_prj=False)), scn_attr)
+        assert bad["http"] == 422 and bad["error"]["field"] == "release" and "release.crs" in bad["error"]["message"]
+        scn_layer["release"]["layer"] = "nope"
+        bad = job(c, ("rel.gpkg", (d / "rel.gpkg").read_bytes()), scn_layer)
+        assert bad["http"] == 422 and bad["error"]["field"] == "release.layer", bad
+        assert "release_areas" in bad["error"]["message"]
+        scn_path = json.loads(json.dumps(R.SCENARIO))
+        scn_path["zones"] = {"permeable": {"file": "/etc/passwd"}}
+        bad = job(c, ("r.tif", rel.read_bytes()), scn_path)
+        assert bad["http"] == 422 and bad["error"]["field"] == "zones.permeable.file", bad
+    assert len(list((tmp_path / "store" / "jobs").iterdir())) == n_jobs
