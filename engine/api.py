@@ -32,7 +32,8 @@ from engine.solver import STOP_REASONS, Cancelled, Numerics, Particles, Physics,
 __all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario"]
 
 PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
-            "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
+            "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png",
+            "scores.json"]
 
 
 def inspect(scn: Scenario, base_dir: Path | str | None = None) -> dict:
@@ -238,6 +239,7 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
         "warnings": list(getattr(scene, "warnings", [])) + _run_warnings(res, v0),
         "volume_left_by_edge": res.losses,
         "basal_stress": basal_stress(scn, choice["phases"])[1],
+        "front_threshold_m": scn.report.front_threshold,
     }
     if P.phase is not None:
         out["phases"] = {}
@@ -259,6 +261,52 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
                 "front": [{"t": r["t"], "x": r[f"{name}_front_distance"]} for r in rec.rows],
             }
     return _clean(out)
+
+
+def scores_of(scene: Scene, rec: Recorder) -> dict:
+    """``scores.json`` of a run against the scene's observed event (engine/scores.py)."""
+    from engine.scores import score
+
+    ter = scene.terrain
+    xs, ys = ter.cell_centres()
+    valid = ~ter.nodata_mask if ter.nodata_mask is not None else np.ones(ter.z.shape, bool)
+    deposit = rec.last.get("depth", np.zeros(ter.z.shape))
+    return _clean(score(rec.max_depth, deposit, xs, ys, ter.dx * ter.dy, valid, scene.observed))
+
+
+def score_output(out_dir: Path | str, observed, base_dir: Path | str | None = None,
+                 dest: Path | str | None = None) -> dict:
+    """Score an existing run's output folder against ``observed`` (an ``ObservedSection``,
+    paths relative to ``base_dir``) as a run with ``[observed]`` does; writes ``scores.json``
+    (into ``out_dir`` unless ``dest`` names a file) atomically and returns the scores."""
+    from engine import gis
+    from engine.scores import score
+
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        raise ScenarioError(f"no such folder: {out_dir}", field="OUT_DIR")
+    peak, ter = gis.read_output_grid(out_dir / "max_depth.tif", "OUT_DIR")
+    deposit, _ = gis.read_output_grid(out_dir / "deposit_depth.tif", "OUT_DIR")
+    thr = 0.01
+    if (out_dir / "summary.json").is_file():
+        try:
+            thr = float(json.loads((out_dir / "summary.json").read_text()).get("front_threshold_m") or thr)
+        except (ValueError, TypeError):
+            pass
+    base = Path(base_dir) if base_dir is not None else None
+    warnings: list[str] = []
+    ob = gis.observed_on_grid(observed, ter, lambda p: Path(p) if base is None or Path(p).is_absolute() else base / p,
+                              thr, warnings)
+    xs, ys = ter.cell_centres()
+    valid = np.isfinite(peak)
+    sc = _clean(score(peak, deposit, xs, ys, ter.dx * ter.dy, valid, ob))
+    if warnings:
+        sc["warnings"] = warnings
+    target = Path(dest) if dest is not None else out_dir / "scores.json"
+    tmp = target.with_name(f".{target.name}.tmp")
+    tmp.write_text(json.dumps(sc, indent=2))
+    os.replace(tmp, target)
+    return sc
 
 
 def _run_warnings(res, v0: float) -> list[str]:
@@ -362,6 +410,9 @@ def run(scn: Scenario, base_dir: Path | str | None, out_dir: Path | str, progres
             sink.close(fallback=rec.last)
         summary = summary_of(scn, scene, rec, res, choice)
         summary["wall_s"] = time.perf_counter() - t0
+        if scene.observed is not None:
+            summary["scores"] = scores_of(scene, rec)
+            (tmp / "scores.json").write_text(json.dumps(summary["scores"], indent=2))
         write_outputs(tmp, scn, scene, rec, summary)
         if out_dir.exists():
             out_dir.rmdir()

@@ -80,6 +80,26 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_score(args) -> int:
+    """Scores of an existing run against an observed event (as a run with [observed] writes them)."""
+    from engine import api, gis
+    from engine.config import load_observed
+
+    obs = Path(args.observed)
+    raw = {"polygon" if gis.is_vector(obs) else "depth": str(obs), "layer": args.layer, "crs": args.crs,
+           "threshold": args.threshold, "thalweg": args.thalweg, "corridor_width": args.corridor_width,
+           "footprint": args.footprint, "simulated_threshold": args.simulated_threshold}
+    try:
+        ob = load_observed({k: v for k, v in raw.items() if v is not None})
+        sc = api.score_output(args.out_dir, ob, None, args.write)
+    except RunoutError as e:
+        return _err(e)
+    for w in sc.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
+    print(json.dumps(sc, indent=2))
+    return 0
+
+
 def cmd_warmup(args) -> int:
     """Compile the kernels (or load them from Numba's cache) and print the seconds taken."""
     import os
@@ -105,6 +125,18 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check a scenario and its rasters without running")
     v.add_argument("scenario")
     v.set_defaults(func=cmd_validate)
+    sc = sub.add_parser("score", help="score an existing run against an observed event; writes scores.json")
+    sc.add_argument("out_dir", help="the run's output folder (max_depth.tif, deposit_depth.tif)")
+    sc.add_argument("observed", help="observed deposit or affected area: polygons (vector file) or a depth raster")
+    sc.add_argument("--layer", help="layer of the observed vector file")
+    sc.add_argument("--crs", help="CRS of an observed file that has none (EPSG:<code>, WKT, PROJJSON)")
+    sc.add_argument("--threshold", type=float, help="observed depth (m) above which a cell is observed (raster)")
+    sc.add_argument("--thalweg", help="line down the path (vector file): runout along it")
+    sc.add_argument("--corridor-width", type=float, help="full width (m) of the corridor about the thalweg (default 100)")
+    sc.add_argument("--footprint", choices=["max_depth", "deposit_depth"], help="simulated raster of the footprint")
+    sc.add_argument("--simulated-threshold", type=float, help="simulated depth (m) of the footprint (default: the run's report.front_threshold)")
+    sc.add_argument("--write", help="write scores.json here instead of into OUT_DIR")
+    sc.set_defaults(func=cmd_score)
     w = sub.add_parser("warmup", help="compile the engine's kernels now (prints the seconds taken)")
     w.add_argument("--quiet", action="store_true", help="print only the total")
     w.set_defaults(func=cmd_warmup)

@@ -342,6 +342,20 @@ def load_scenario(source: dict | str | Path, base_dir: Path | str | None = None)
         raise ScenarioError(msg, field=loc or "scenario") from None
 
 
+def load_observed(data: dict) -> ObservedSection:
+    """An ``[observed]`` table on its own (``runout score``); errors name ``observed.<key>``."""
+    try:
+        return ObservedSection.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        msg = err.get("msg", "invalid").removeprefix("Value error, ")
+        m = re.match(r"([a-z_]+(?:\.[A-Za-z_0-9]+)+): (.*)$", msg, re.S)
+        loc = "observed." + _loc(err) if _loc(err) else "observed"
+        if m:
+            loc, msg = m.group(1), m.group(2)
+        raise ScenarioError(msg, field=loc) from None
+
+
 def canonical_json(scn: Scenario) -> str:
     """Canonical JSON (sorted keys, defaults filled) used for run ids."""
     return json.dumps(scn.model_dump(mode="json", by_alias=True), sort_keys=True, separators=(",", ":"))

@@ -331,3 +331,60 @@ def wall_segments(path: Path, value, ter: Terrain, warnings: list[str]) -> list[
     vec = read_vector(path, ter, "zones.walls", LINES, layer, crs, key="zones.walls")
     warnings.extend(vec.warnings)
     return segments(vec)
+
+
+def observed_on_grid(obs, ter: Terrain, path_of, sim_threshold: float, warnings: list[str]):
+    """``[observed]`` on the terrain grid as an ``engine.scores.Observation``; refused where it
+    does not intersect the DTM. ``path_of`` resolves a scenario path."""
+    from engine.io import read_to_grid
+    from engine.scores import Observation
+
+    depth = None
+    if obs.polygon is not None:
+        vec = read_vector(path_of(obs.polygon), ter, "observed.polygon", POLYGONS, obs.layer, obs.crs, key="observed")
+        warnings.extend(vec.warnings)
+        foot = rasterize(vec, ter, [1.0] * len(vec.geoms)) > 0
+        key, source = "observed.polygon", obs.polygon
+    else:
+        depth = read_to_grid(path_of(obs.depth), ter, "observed.depth", resampling="nearest", crs=obs.crs,
+                             crs_key="observed.crs")
+        foot = depth > obs.threshold
+        key, source = "observed.depth", obs.depth
+    if ter.nodata_mask is not None:
+        foot &= ~ter.nodata_mask
+    if not foot.any():
+        raise InputRasterError("the observed area does not intersect the DTM (no DTM cell inside it)", field=key)
+    line = None
+    if obs.thalweg is not None:
+        f, layer, _, _, crs = source_of(obs.thalweg)
+        vec = read_vector(path_of(f), ter, "observed.thalweg", LINES, layer, crs, key="observed.thalweg")
+        warnings.extend(vec.warnings)
+        line = polyline(vec, "observed.thalweg")
+        x0, x1, y0, y1 = ter.extent()
+        if line[:, 0].max() < x0 or line[:, 0].min() > x1 or line[:, 1].max() < y0 or line[:, 1].min() > y1:
+            raise InputRasterError("the thalweg lies outside the DTM", field="observed.thalweg")
+    thr = obs.simulated_threshold if obs.simulated_threshold is not None else sim_threshold
+    return Observation(foot, depth, line, obs.corridor_width, obs.footprint, thr, f"{key} = {source}")
+
+
+def read_output_grid(path: Path, field: str) -> tuple[np.ndarray, Terrain]:
+    """A run's product raster (``max_depth.tif``, ...) south-up, NaN for nodata, and a flat
+    ``Terrain`` of its grid and CRS (to score an existing run)."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputRasterError(f"file not found: {p} (not a run's output folder?)", field=field)
+    try:
+        with rasterio.open(p) as ds:
+            a = ds.read(1, masked=True).astype(np.float64).filled(np.nan)
+            tr, crs = ds.transform, ds.crs
+    except RasterioIOError as e:
+        raise InputRasterError(f"not a readable raster ({_short(e)})", field=field) from None
+    if tr.b != 0 or tr.d != 0 or tr.a <= 0 or tr.e >= 0:
+        raise InputRasterError("not a north-up grid as a run writes it", field=field)
+    ny, nx = a.shape
+    ter = Terrain(np.zeros((ny, nx)), tr.c + 0.5 * tr.a, tr.f + tr.e * (ny - 0.5), tr.a, -tr.e,
+                  crs.to_string() if crs else None)
+    return a[::-1].copy(), ter

@@ -35,6 +35,7 @@ class Scene:
     origin: tuple[float, float]
     release_grid: np.ndarray  # (ny, nx) release thickness on the grid (normal, m)
     warnings: list = field(default_factory=list)  # messages for the run's summary
+    observed: object | None = None  # engine.scores.Observation of [observed], on the DTM grid
 
     @property
     def n(self):
@@ -217,7 +218,11 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     else:
         k = int(np.argmin(d[:, 0]))
         origin = (float(x[k, 0]), float(x[k, 1]))
-    return Scene(ter, x, h0, H0, M, s, walls_a, drained, erod, origin, rel_grid, warnings)
+    observed = None
+    if scn.observed is not None:
+        observed = gis.observed_on_grid(scn.observed, ter, lambda p: _path(base, p), scn.report.front_threshold,
+                                        warnings)
+    return Scene(ter, x, h0, H0, M, s, walls_a, drained, erod, origin, rel_grid, warnings, observed)
 
 
 def _spacing(scn: Scenario, nres: dict, ter, dim: int, area: float, small: float):
