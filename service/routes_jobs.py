@@ -41,11 +41,14 @@ def submit_job(
     scenario: Annotated[str, Form(description="The scenario schema as JSON, file paths left out.")],
     permeable: Annotated[UploadFile | None, File(description="Permeable zones GeoTIFF (non-zero = drains), or polygons (a vector file as for release).")] = None,
     erodible: Annotated[UploadFile | None, File(description="Erodible bed depth GeoTIFF (m), or polygons with a depth attribute (a vector file as for release).")] = None,
+    observed: Annotated[UploadFile | None, File(description="Observed event: deposit or affected-area polygons (a vector file as for release) or a depth GeoTIFF; the job writes scores.json.")] = None,
+    thalweg: Annotated[UploadFile | None, File(description="A line down the path (vector file) for the runout along it in scores.json.")] = None,
     rerun: Annotated[bool, Query(description="Run again even if an identical job finished.")] = False,
 ) -> dict:
     ctx = request.app.state.ctx
     uploads = [Upload(name, f.filename, f.file) for name, f in
-               (("dtm", dtm), ("release", release), ("permeable", permeable), ("erodible", erodible)) if f is not None]
+               (("dtm", dtm), ("release", release), ("permeable", permeable), ("erodible", erodible),
+                ("observed", observed), ("thalweg", thalweg)) if f is not None]
     rec, queued = accept_job(ctx.settings, ctx.store, ctx.dispatcher, office, uploads, scenario, rerun=rerun)
     response.status_code = 202 if queued else 200
     response.headers["Location"] = f"/v1/jobs/{rec['id']}"

@@ -45,12 +45,15 @@ PARTS = {
     "release": ("release.tif", ("release", "raster")),
     "permeable": ("permeable.tif", ("zones", "permeable")),
     "erodible": ("erodible.tif", ("zones", "erodible_depth")),
+    "observed": ("observed.tif", ("observed", "depth")),
+    "thalweg": ("thalweg.geojson", ("observed", "thalweg")),
 }
 PATH_KEYS = [("terrain", "dtm"), ("release", "raster"), ("release", "polygon"), ("zones", "permeable"),
-             ("zones", "erodible_depth")]
+             ("zones", "erodible_depth"), ("observed", "polygon"), ("observed", "depth"), ("observed", "thalweg")]
 # engine field -> multipart part, for errors about an input file
 FIELD_TO_PART = {"terrain.dtm": "dtm", "release.raster": "release", "release.polygon": "release",
-                 "release": "release", "zones.permeable": "permeable", "zones.erodible_depth": "erodible"}
+                 "release": "release", "zones.permeable": "permeable", "zones.erodible_depth": "erodible",
+                 "observed.polygon": "observed", "observed.depth": "observed", "observed.thalweg": "thalweg"}
 
 TIFF_MAGIC = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
 
@@ -64,7 +67,8 @@ class Upload:
 
 # vector uploads: file kind -> suffix the engine reads it by (engine/gis.py)
 VECTOR_KINDS = {"json": "geojson", "zip": "zip", "gpkg": "gpkg", "fgb": "fgb"}
-VECTOR_PARTS = {"release", "permeable", "erodible"}
+VECTOR_PARTS = {"release", "permeable", "erodible", "observed", "thalweg"}
+RASTER_PARTS = {"dtm", "release", "permeable", "erodible", "observed"}
 
 
 def _kind(head: bytes) -> str:
@@ -218,16 +222,17 @@ def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str
             kind = _kind(head)
             if up.part in VECTOR_PARTS and kind in VECTOR_KINDS:
                 name = f"{up.part}.{VECTOR_KINDS[kind]}"
-                if up.part == "release":
+                if up.part in ("release", "observed"):
                     key = "polygon"
-            elif kind != "tiff":
-                what = ("a GeoTIFF, or vectors as GeoJSON, GeoPackage, FlatGeobuf or a zipped Shapefile"
-                        if up.part in VECTOR_PARTS else "a GeoTIFF")
+            elif kind != "tiff" or up.part not in RASTER_PARTS:
+                vec = "vectors as GeoJSON, GeoPackage, FlatGeobuf or a zipped Shapefile"
+                what = (f"a GeoTIFF, or {vec}" if up.part in VECTOR_PARTS & RASTER_PARTS
+                        else vec if up.part in VECTOR_PARTS else "a GeoTIFF")
                 raise Unprocessable(f"not {what} (file starts with {head[:4]!r})", field=up.part,
                                     type_="input_raster_error")
             inputs[up.part] = _save(up, stage / "inputs" / name, limit)
             _set_input(raw, sec, key, f"inputs/{name}")
-            if key == "polygon" and kind == "json":
+            if up.part == "release" and key == "polygon" and kind == "json":
                 _release_geojson(stage / "inputs" / name, raw)
         scn = _engine(load_scenario, raw, stage)
         info = inspect_scenario(settings, scn, stage)

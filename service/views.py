@@ -15,6 +15,7 @@ PRODUCTS = {
     "timeseries.csv": "text/csv",
     "snapshots.nc": "application/x-netcdf",
     "quicklook.png": "image/png",
+    "scores.json": "application/json",
 }
 
 
