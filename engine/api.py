@@ -12,8 +12,8 @@ import json
 import math
 import os
 import shutil
-import tempfile
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -400,7 +400,9 @@ def run(scn: Scenario, base_dir: Path | str | None, out_dir: Path | str, progres
     t0 = time.perf_counter()
     made = [d for d in (out_dir.parent, *out_dir.parent.parents) if not d.exists()]  # innermost first
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    # made by mkdir, not mkdtemp (0700): the output folder follows the user's umask like any file
+    tmp = out_dir.parent / f".{out_dir.name}.{uuid.uuid4().hex[:12]}"
+    tmp.mkdir()
     sink = None
     try:
         if scn.report.snapshots:

@@ -33,6 +33,28 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def progress_lines(name: str, end_time: float, interval: float = 5.0, stream=None):
+    """A progress callback writing one plain line to stderr at most every ``interval`` s of wall
+    time: simulated time, steps, particles and throughput (for runs without a terminal)."""
+    import time
+
+    t0 = time.perf_counter()
+    last = [-float("inf")]
+
+    def cb(frac, t, inf):
+        now = time.perf_counter()
+        if now - last[0] < interval:
+            return
+        last[0] = now
+        sps = inf.get("steps_per_s", 0.0)
+        n = inf.get("particles", 0)
+        print(f"progress: {name}: t = {t:.2f} / {end_time:.2f} s ({100 * frac:.0f} %), {inf.get('steps', 0)} steps, "
+              f"{n} particles, {sps:.0f} steps/s ({sps * n:.3g} particle-steps/s), {now - t0:.1f} s elapsed",
+              file=stream or sys.stderr, flush=True)
+
+    return cb
+
+
 def cmd_run(args) -> int:
     from engine import api
     from engine.config import load_scenario
@@ -67,6 +89,9 @@ def cmd_run(args) -> int:
 
                 summary = api.run(scn, path.parent, out, progress=cb)
                 prog.update(task, completed=scn.scenario.end_time)
+        elif not args.quiet:  # no terminal (a script, a scheduler): plain lines every few seconds
+            summary = api.run(scn, path.parent, out,
+                              progress=progress_lines(scn.scenario.name, scn.scenario.end_time, args.progress_interval))
         else:
             summary = api.run(scn, path.parent, out)
     except RunoutError as e:
@@ -120,7 +145,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="output folder (default out/<scenario name>)")
     r.add_argument("--fidelity", choices=["screening", "standard", "high"])
     r.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--quiet", action="store_true", help="no progress bar or progress lines (warnings are still printed)")
+    r.add_argument("--progress-interval", type=float, default=5.0,
+                   help="seconds between progress lines when stderr is not a terminal (default 5)")
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("validate", help="check a scenario and its rasters without running")
     v.add_argument("scenario")
