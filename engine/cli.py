@@ -125,6 +125,64 @@ def cmd_score(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    """Members over the --vary ranges, each scored against the observed event; the best kept."""
+    import shutil
+    import time
+
+    from engine import calibrate
+
+    path = Path(args.scenario)
+    out = Path(args.out) if args.out else Path("out") / f"{path.stem}-calibration"
+    try:
+        if args.workers < 1:
+            raise RunoutError("must be >= 1", field="--workers")
+        if out.exists() and any(out.iterdir()) and not args.overwrite:
+            raise RunoutError(f"{out} exists and is not empty (use --overwrite)", field="--out")
+        base_raw, members, params = calibrate.plan(path, args.vary or [], args.samples, args.sampling, args.seed,
+                                                   args.observed)
+    except RunoutError as e:
+        return _err(e)
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    t0 = time.perf_counter()
+    n = len(members)
+    if sys.stderr.isatty() and not args.quiet:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        with Progress(TextColumn("[bold]calibration"), BarColumn(), MofNCompleteColumn(),
+                      TextColumn("{task.fields[failed]} failed"), TimeElapsedColumn()) as prog:
+            task = prog.add_task("members", total=n, failed=0)
+            rows = calibrate.run_members(members, path.parent, out, args.workers,
+                                         lambda d, f, t: prog.update(task, completed=d, failed=f))
+    else:
+        def line(done, failed, total):
+            if not args.quiet:
+                rate = 60.0 * done / max(time.perf_counter() - t0, 1e-9)
+                print(f"progress: calibration: {done} / {total} members done, {failed} failed, "
+                      f"{args.workers} workers, {rate:.3g} members/min", file=sys.stderr, flush=True)
+
+        rows = calibrate.run_members(members, path.parent, out, args.workers, line)
+    wall = time.perf_counter() - t0
+    best = calibrate.write_products(out, base_raw, path.parent, params, rows, args.score)
+    for r in rows:
+        if r["status"] != "successful":
+            print(f"warning: member {r['member']} failed: {r.get('error')}", file=sys.stderr)
+    res = {"best_member": best["member"], "parameters": best["parameters"], "objective": args.score,
+           "scores": calibrate.flat_scores(best["scores"] or {}), "members": n, "failed": best["failed"],
+           "workers": args.workers, "wall_s": wall, "members_per_min": 60.0 * n / wall if wall > 0 else None,
+           "out": str(out)}
+    print(json.dumps(res, indent=2))
+    return 0 if best["member"] is not None else EXIT_INPUT
+
+
 def cmd_warmup(args) -> int:
     """Compile the kernels (or load them from Numba's cache) and print the seconds taken."""
     import os
@@ -135,6 +193,12 @@ def cmd_warmup(args) -> int:
     dt = warm_up(verbose=not args.quiet)
     print(f"{dt:.2f}")
     return 0
+
+
+def calibrate_objectives():
+    from engine.calibrate import OBJECTIVES
+
+    return OBJECTIVES
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -164,6 +228,23 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--simulated-threshold", type=float, help="simulated depth (m) of the footprint (default: the run's report.front_threshold)")
     sc.add_argument("--write", help="write scores.json here instead of into OUT_DIR")
     sc.set_defaults(func=cmd_score)
+    c = sub.add_parser("calibrate", help="calibrate parameters against an observed event (members scored, best kept)")
+    c.add_argument("scenario")
+    c.add_argument("--observed", help="observed deposit or affected area: polygons (vector file) or a depth raster "
+                   "(default: the scenario's [observed])")
+    c.add_argument("--vary", action="append", metavar="KEY=LOW:HIGH|KEY=V1,V2,...",
+                   help="a numeric scenario key and its range or values, e.g. model.rheology.mu=0.1:0.4 (repeat)")
+    c.add_argument("--samples", type=int, help="members (Latin hypercube), or points per range (grid)")
+    c.add_argument("--sampling", choices=["lhs", "grid"], default="lhs", help="Latin hypercube (default) or grid")
+    c.add_argument("--seed", type=int, default=0, help="seed of the Latin hypercube (default 0)")
+    c.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    c.add_argument("--score", choices=sorted(calibrate_objectives()), default="csi",
+                   help="what the best member is best at: csi (max), d2pc (min), foc (|FoC - 1| min), runout "
+                        "(|runout difference along the thalweg| min)")
+    c.add_argument("--out", help="output folder (default out/<scenario>-calibration)")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    c.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
+    c.set_defaults(func=cmd_calibrate)
     w = sub.add_parser("warmup", help="compile the engine's kernels now (prints the seconds taken)")
     w.add_argument("--quiet", action="store_true", help="print only the total")
     w.set_defaults(func=cmd_warmup)
