@@ -151,14 +151,22 @@ def plan(scenario_path: Path, varies: list[str], samples: int | None, method: st
     from engine import api, gis
 
     base_dir = scenario_path.parent
-    scn = load_scenario(scenario_path)  # the file's own errors first
-    raw = tomllib.loads(scenario_path.read_text())
+    if not scenario_path.is_file():
+        raise ScenarioError(f"file not found or unreadable: {scenario_path}", field="scenario_file")
+    try:
+        raw = tomllib.loads(scenario_path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"not valid TOML: {e}", field="scenario_file") from None
     if observed is not None:
+        if not Path(observed).is_file():
+            raise ScenarioError(f"file not found: {observed}", field="--observed")
         ob = raw.setdefault("observed", {})
+        if not isinstance(ob, dict):
+            raise ScenarioError("must be a table", field="observed")
         ob.pop("polygon", None)
         ob.pop("depth", None)
         ob["polygon" if gis.is_vector(observed) else "depth"] = str(Path(observed).resolve())
-    elif scn.observed is None:
+    elif not isinstance(raw.get("observed"), dict):
         raise ScenarioError("give --observed FILE or an [observed] table in the scenario", field="--observed")
     if not varies:
         raise ScenarioError("give at least one --vary KEY=LOW:HIGH or KEY=V1,V2", field="--vary")
