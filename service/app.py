@@ -119,11 +119,13 @@ def create_app(settings: Settings | None = None, dispatcher: Any = None, schedul
     errors.install(app)
     app.add_middleware(BodyLimit, limit=int(settings.max_upload_mb * 2**20))
 
+    from service.routes_calibrations import router as calibrations
     from service.routes_ensembles import router as ensembles
     from service.routes_jobs import router as jobs
 
     app.include_router(jobs)
     app.include_router(ensembles)
+    app.include_router(calibrations)
 
     @app.get("/healthz", tags=["health"], summary="Liveness")
     def healthz() -> dict:

@@ -26,6 +26,9 @@ def media_type(name: str) -> str:
         return "image/tiff; application=geotiff"
     if name.endswith(".json"):
         return "application/json"
+    for ext, t in ((".csv", "text/csv"), (".png", "image/png"), (".toml", "application/toml")):
+        if name.endswith(ext):
+            return t
     return "application/octet-stream"
 
 

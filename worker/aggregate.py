@@ -118,6 +118,12 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
         }
         with open(out / "ensemble_summary.json", "w") as f:
             json.dump(summary, f, indent=1)
+        names = product_names(spec)
+        if ens.get("calibration"):
+            from worker.calibrations import PRODUCTS, write_calibration
+
+            best = write_calibration(store, ens, out)
+            names += [n for n in PRODUCTS if (out / n).exists()]
 
         result: dict = {}
 
@@ -129,7 +135,9 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
             if not final.exists():
                 os.rename(out, final)
             r.update(status=SUCCESSFUL, finished=now_iso(), message=f"{len(ok)} of {len(ens['members'])} members successful",
-                     products=product_names(spec))
+                     products=names)
+            if ens.get("calibration"):
+                r["best"] = {k: best.get(k) for k in ("member", "parameters", "objective")}
             result["status"] = SUCCESSFUL
 
         store.update_ensemble(ens_id, finish)

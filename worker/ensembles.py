@@ -95,6 +95,7 @@ class EnsembleSpec(BaseModel):
     members: int | None = Field(None, ge=1, description="Member count (default: the size of the sweep grid).")
     sweeps: dict[str, list[float]] = Field(default_factory=dict, description="Dotted scenario path -> list of values (grid).")
     distributions: dict[str, Distribution] = Field(default_factory=dict, description="Dotted scenario path -> distribution.")
+    points: list[dict[str, float]] = Field(default_factory=list, description="Explicit members: one {dotted path: value} per member (a calibration's samples); instead of sweeps and distributions.")
     seed: int | None = Field(None, description="Seed of the draws (default: derived from the ensemble id).")
     thresholds: Thresholds = Field(default_factory=Thresholds)
     percentiles: list[float] = Field(default_factory=lambda: [10.0, 50.0, 90.0], description="Percentiles of max depth to map, 0-100.")
@@ -109,6 +110,10 @@ class EnsembleSpec(BaseModel):
             raise ValueError(f"{sorted(both)[0]}: both swept and distributed")
         if self.distributions and self.members is None:
             raise ValueError("members: required with distributions")
+        if self.points and (self.sweeps or self.distributions):
+            raise ValueError("points: give explicit points or sweeps and distributions, not both")
+        if self.points and self.members not in (None, len(self.points)):
+            raise ValueError("members: must equal the number of points")
         if any(not 0 <= p <= 100 for p in self.percentiles):
             raise ValueError("percentiles must lie in 0-100")
         return self
@@ -141,6 +146,8 @@ def set_path(data: dict, dotted: str, value: Any) -> None:
 
 def member_params(spec: EnsembleSpec, seed: int) -> list[dict[str, float]]:
     """The parameter values of every member (see the module docstring)."""
+    if spec.points:
+        return [dict(p) for p in spec.points]
     keys = sorted(spec.sweeps)
     grid = list(itertools.product(*(spec.sweeps[k] for k in keys))) or [()]
     n = spec.members or len(grid)

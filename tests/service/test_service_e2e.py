@@ -427,3 +427,78 @@ def test_observed_event_scored_over_http(api, files, tmp_path):
     bad = dict(parts, observed=("far.tif", far.read_bytes(), "image/tiff"))
     r = api.post("/v1/jobs", files=bad, data={"scenario": json.dumps(scn)})
     assert r.status_code == 422 and r.json()["error"]["field"] == "observed", r.text
+
+
+def _observed_zip(tmp_path: Path) -> bytes:
+    """The service tests' observed area: x 10..60 m, y 10..40 m south of the DTM's corner."""
+    import io
+    import zipfile
+
+    import shapely
+    from pyogrio.raw import write
+
+    sq = shapely.box(R.X0 + 10.0, R.Y0 - 40.0, R.X0 + 60.0, R.Y0 - 10.0)
+    write(tmp_path / "obs.shp", np.array([shapely.to_wkb(sq)], dtype=object), field_data=[], fields=[],
+          geometry_type="Polygon", crs=R.CRS, driver="ESRI Shapefile")
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for ext in (".shp", ".shx", ".dbf", ".prj"):
+            z.write(tmp_path / f"obs{ext}", f"obs{ext}")
+    return buf.getvalue()
+
+
+def test_calibration_over_two_workers(api, api_south, files, workers, tmp_path, capsys):
+    """POST /v1/calibrations over a job with an observed area: Latin hypercube members on the
+    Celery workers, each scored; the status counts members; calibration.csv holds every member's
+    scores as the members' own scores.json, best.toml the best one's parameters."""
+    import csv
+    import io
+    import tomllib
+
+    workers.ensure("w2")
+    parts = {"dtm": ("dtm.tif", files["dtm"].read_bytes(), "image/tiff"),
+             "release": ("release.tif", files["release"].read_bytes(), "image/tiff"),
+             "observed": ("observed.zip", _observed_zip(tmp_path), "application/zip")}
+    r = api.post("/v1/jobs", files=parts, data={"scenario": json.dumps(scenario(scenario__name="cal-base"))})
+    assert r.status_code == 202, r.text
+    base = wait(api, r.json()["id"])
+    assert base["status"] == "successful", base
+    plain = wait(api, submit(api, files, scenario(scenario__name="cal-plain")).json()["id"])
+    # bad input: named, nothing queued
+    for spec, field, status in [
+            ({"base_job": base["id"], "vary": {"scenario.name": [1.0, 2.0]}, "samples": 2}, "vary.scenario.name", 422),
+            ({"base_job": base["id"], "vary": {"model.rheology.mu": {"low": 0.1, "high": 20.0}}, "samples": 2},
+             "vary.model.rheology.mu", 422),
+            ({"base_job": base["id"], "vary": {"model.rheology.mu": {"low": 0.1, "high": 0.4}}}, "samples", 422),
+            ({"base_job": plain["id"], "vary": {"model.rheology.mu": [0.1, 0.2]}, "sampling": "grid"}, "base_job", 422),
+            ({"base_job": "0" * 32, "vary": {"model.rheology.mu": [0.1]}, "sampling": "grid"}, "base_job", 404)]:
+        r = api.post("/v1/calibrations", json=spec)
+        assert r.status_code == status and r.json()["error"]["field"] == field, (spec, r.text)
+    spec = {"base_job": base["id"], "vary": {"model.rheology.mu": {"low": 0.1, "high": 0.4},
+                                              "model.rheology.xi": [200.0, 800.0]},
+            "samples": 6, "seed": 7}
+    assert api_south.post("/v1/calibrations", json=spec).status_code == 404
+    t0 = time.time()
+    r = api.post("/v1/calibrations", json=spec)
+    assert r.status_code == 202, r.text
+    cal = r.json()
+    assert len(cal["members"]) == 6 and cal["members_done"] + cal["members_running"] + cal["members_waiting"] == 6
+    done = wait(api, cal["id"], path="/v1/calibrations/", timeout=150)
+    dt = time.time() - t0
+    assert done["status"] == "successful" and done["members_done"] == 6 and done["members_failed"] == 0, done
+    with capsys.disabled():
+        print(f"\n[measure] calibration of 6 on 2 workers: {dt:.1f} s = {6 / dt * 60:.1f} members/min")
+    names = {p["name"] for p in done["products"]}
+    assert {"calibration.csv", "best.toml", "calibration.png", "calibration.json"} <= names
+    rows = list(csv.DictReader(io.StringIO(api.get(f"/v1/calibrations/{cal['id']}/results/calibration.csv").text)))
+    assert len(rows) == 6
+    mus = sorted(float(x["model.rheology.mu"]) for x in rows)
+    assert sorted(int((m - 0.1) / 0.3 * 6) for m in mus) == list(range(6))
+    for m, row in zip(done["members"], rows, strict=True):
+        sc = api.get(f"/v1/jobs/{m['id']}/results/scores.json").json()
+        assert float(row["CSI"]) == pytest.approx(sc["CSI"]) and int(row["TP"]) == sc["cells"]["TP"]
+    b = max(range(6), key=lambda i: float(rows[i]["CSI"]))
+    assert done["best"]["member"] == b
+    best = tomllib.loads(api.get(f"/v1/calibrations/{cal['id']}/results/best.toml").text.split("\n", 1)[1])
+    assert best["model"]["rheology"]["mu"] == pytest.approx(float(rows[b]["model.rheology.mu"]))
+    assert best["terrain"]["dtm"] == "inputs/dtm.tif"

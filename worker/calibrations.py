@@ -1,0 +1,112 @@
+"""Calibrations over HTTP: an ensemble whose members are a calibration's samples, scored
+against the base job's observed event; the aggregate adds the calibration's products.
+
+``create_calibration`` checks the ranges against the base job's scenario (engine/calibrate.py,
+the same checks as ``runout calibrate``), samples the members (Latin hypercube or grid, seeded)
+and creates them as an ensemble with explicit ``points`` and a ``calibration`` record;
+``write_calibration`` (called by the aggregate) writes ``calibration.csv``, ``best.toml``,
+``calibration.png`` and ``calibration.json`` from the members' ``scores.json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from engine.errors import ScenarioError
+from worker.ensembles import EnsembleSpec, create_ensemble
+from worker.store import SUCCESSFUL, JobStore, read_json
+
+PRODUCTS = ["calibration.csv", "best.toml", "calibration.png", "calibration.json"]
+
+
+class Range(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    low: float = Field(..., description="Lower end of the range.")
+    high: float = Field(..., description="Upper end of the range, > low.")
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.high > self.low:
+            raise ValueError("high must be greater than low")
+        return self
+
+
+class CalibrationSpec(BaseModel):
+    """A calibration over a submitted job that carries an observed event."""
+
+    model_config = ConfigDict(extra="forbid")
+    base_job: str = Field(..., description="Id of a job of the same office submitted with an observed event.")
+    vary: dict[str, Range | list[float]] = Field(..., min_length=1, description="Dotted numeric scenario key -> {low, high} (a range) or a list of values.")
+    samples: int | None = Field(None, ge=1, description="Members (Latin hypercube; required), or points per range (grid; default 5).")
+    sampling: Literal["lhs", "grid"] = Field("lhs", description="Latin hypercube or grid.")
+    seed: int = Field(0, description="Seed of the Latin hypercube.")
+    score: Literal["csi", "d2pc", "foc", "runout"] = Field("csi", description="What the best member is best at: csi (max), d2pc (min), foc (|FoC - 1| min), runout (|runout difference along the thalweg| min).")
+
+
+def _varies(spec: CalibrationSpec):
+    from engine.calibrate import Vary
+
+    out = []
+    for k, v in spec.vary.items():
+        if isinstance(v, Range):
+            out.append(Vary(k, v.low, v.high))
+        else:
+            if not v:
+                raise ScenarioError("give at least one value", field=f"vary.{k}")
+            out.append(Vary(k, values=[float(x) for x in v]))
+    return out
+
+
+def create_calibration(store: JobStore, office: str, spec: CalibrationSpec, *, max_members: int,
+                       max_end_time_s: float | None = None, check=None) -> tuple[dict, bool]:
+    """Check, sample and create the calibration's members; returns (record, needs_launch)."""
+    from engine.calibrate import check_vary, sample
+
+    base = store.read_job(spec.base_job)
+    if base is None or base.get("office") != office:
+        raise KeyError(spec.base_job)
+    raw = store.job_scenario(spec.base_job)
+    base_dir = store.job_dir(spec.base_job)
+    if not isinstance(raw.get("observed"), dict):
+        raise ScenarioError("the base job has no observed event: submit it with an observed part", field="base_job")
+    vs = _varies(spec)
+    for v in vs:
+        try:
+            check_vary(raw, base_dir, v)
+        except ScenarioError as e:
+            raise ScenarioError(e.message, field=(e.field or "").replace("--vary ", "vary.")) from None
+    if spec.sampling == "lhs" and spec.samples is None:
+        raise ScenarioError("Latin hypercube sampling needs samples", field="samples")
+    points = sample(vs, spec.samples, spec.sampling, spec.seed)
+    if len(points) > max_members:
+        raise ScenarioError(f"{len(points)} members exceed the limit RUNOUT_MAX_MEMBERS = {max_members}",
+                            field="samples")
+    ens = EnsembleSpec(base_job=spec.base_job, points=points, seed=spec.seed, percentiles=[50.0])
+    return create_ensemble(store, office, ens, max_members=max_members, max_end_time_s=max_end_time_s,
+                           check=check, extra={"calibration": spec.model_dump(mode="json")})
+
+
+def write_calibration(store: JobStore, ens: dict, out: Path) -> dict:
+    """The calibration products into ``out`` from the members' records and scores."""
+    from engine.calibrate import write_products
+
+    rows: list[dict[str, Any]] = []
+    for i, mid in enumerate(ens["members"]):
+        rec = store.read_job(mid) or {}
+        ok = rec.get("status") == SUCCESSFUL
+        sc = read_json(store.job_dir(mid) / "outputs" / "scores.json") if ok else None
+        summ = read_json(store.job_dir(mid) / "outputs" / "summary.json") if ok else None
+        if ok and sc:
+            rows.append({"member": i, "status": "successful", "scores": sc, "runout_m": (summ or {}).get("runout_m"),
+                         "wall_s": (summ or {}).get("wall_s")})
+        else:
+            err = rec.get("error") or {}
+            rows.append({"member": i, "status": rec.get("status") or "failed",
+                         "error": err.get("message") if isinstance(err, dict) else str(err)})
+    raw = store.job_scenario(ens["base_job"])
+    # best.toml keeps the base job's paths (inputs/...) as they were: rebased onto out itself
+    best = write_products(out, raw, out, ens["params"], rows, ens["calibration"]["score"])
+    return best
