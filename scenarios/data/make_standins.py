@@ -6,6 +6,8 @@
   (650 m x 176 m), EPSG:2326; a V-shaped channel 3 m deep down the middle, slopes from 26 deg at
   the top to 2 deg at the toe; a ~3000 m3 release at the head; 0.05 m of erodible bed in the
   channel between 50 and 500 m.
+  yu_tung_like_observed.gpkg: a stand-in observed event (affected area to the nominal 450 m
+  runout, thalweg) for the calibration of scenarios/yu_tung_road_like_calibrated.toml.
 * Johnsons Landing-like (BC 2012): a steep channel (~32 deg) with a 70 deg bend to the right,
   a mid channel (~20 deg), then a bench (~4 deg), on 10 m cells, EPSG:26911; a ~320,000 m3
   release at the head. A zone raster marks the upper channel (1), mid channel (2) and bench (3)
@@ -122,7 +124,26 @@ def johnsons_landing():
     _write(HERE / "johnsons_landing_like_zones.tif", zones, x0, ytop, cell, "EPSG:26911")
 
 
+def yu_tung_observed():
+    """A stand-in observed event for the Yu Tung Road-like case (the thesis's nominal 450 m
+    runout): the affected area, the channel (|y| <= 15 m) from 10 m below the top to 500 m
+    (50 m is the release's downslope edge, + 450 m), and the thalweg down the channel axis, as two
+    layers of a GeoPackage (EPSG:2326)."""
+    import pyogrio.raw
+    import shapely
+
+    x0, yc = 835000.0, 815176.0 - 88.0  # the channel axis (y = 0 of yu_tung())
+    area = shapely.box(x0 + 10.0, yc - 15.0, x0 + 500.0, yc + 15.0)
+    line = shapely.LineString([(x0, yc), (x0 + 650.0, yc)])
+    path = HERE / "yu_tung_like_observed.gpkg"
+    path.unlink(missing_ok=True)
+    for layer, geom, gtype in (("affected_area", area, "Polygon"), ("thalweg", line, "LineString")):
+        pyogrio.raw.write(path, np.array([shapely.to_wkb(geom)], dtype=object), field_data=[], fields=[],
+                          geometry_type=gtype, crs="EPSG:2326", driver="GPKG", layer=layer)
+
+
 if __name__ == "__main__":
     yu_tung()
+    yu_tung_observed()
     johnsons_landing()
     print("written:", sorted(p.name for p in HERE.glob("*.tif")))
