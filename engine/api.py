@@ -32,8 +32,9 @@ from engine.solver import STOP_REASONS, Cancelled, Numerics, Particles, Physics,
 __all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario"]
 
 PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
-            "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png",
-            "scores.json"]
+            "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
+# written besides where the scenario has an [observed] event
+OBSERVED_PRODUCTS = ["scores.json"]
 
 
 def inspect(scn: Scenario, base_dir: Path | str | None = None) -> dict:

@@ -148,6 +148,8 @@ def cmd_calibrate(args) -> int:
     out.mkdir(parents=True)
     t0 = time.perf_counter()
     n = len(members)
+    if args.service:
+        return _calibrate_remote(args, base_raw, path, out, n, t0)
     if sys.stderr.isatty() and not args.quiet:
         from rich.progress import (
             BarColumn,
@@ -181,6 +183,42 @@ def cmd_calibrate(args) -> int:
            "out": str(out)}
     print(json.dumps(res, indent=2))
     return 0 if best["member"] is not None else EXIT_INPUT
+
+
+def _calibrate_remote(args, base_raw: dict, path: Path, out: Path, n: int, t0: float) -> int:
+    """``runout calibrate --service URL``: the members on the service's workers (service/client.py)."""
+    import shutil
+    import time
+
+    from engine.calibrate import parse_vary
+
+    try:
+        from service.client import calibrate_remote
+    except ImportError:
+        return _err(RunoutError("the service package is not installed", field="--service"))
+
+    def line(done, failed, total):
+        if not args.quiet:
+            rate = 60.0 * done / max(time.perf_counter() - t0, 1e-9)
+            print(f"progress: calibration: {done} / {total} members done, {failed} failed, on {args.service}, "
+                  f"{rate:.3g} members/min", file=sys.stderr, flush=True)
+
+    try:
+        st = calibrate_remote(args.service, base_raw, path.parent, [parse_vary(v) for v in args.vary], args.samples,
+                              args.sampling, args.seed, args.score, out, line)
+    except RunoutError as e:
+        shutil.rmtree(out, ignore_errors=True)
+        return _err(e)
+    wall = time.perf_counter() - t0
+    best = json.loads((out / "calibration.json").read_text()) if (out / "calibration.json").is_file() else {}
+    from engine import calibrate
+
+    res = {"best_member": best.get("member"), "parameters": best.get("parameters"), "objective": args.score,
+           "scores": calibrate.flat_scores(best.get("scores") or {}), "members": n,
+           "failed": st.get("members_failed"), "service": args.service, "calibration": st["id"], "wall_s": wall,
+           "members_per_min": 60.0 * n / wall if wall > 0 else None, "out": str(out)}
+    print(json.dumps(res, indent=2))
+    return 0
 
 
 def cmd_warmup(args) -> int:
@@ -238,6 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--sampling", choices=["lhs", "grid"], default="lhs", help="Latin hypercube (default) or grid")
     c.add_argument("--seed", type=int, default=0, help="seed of the Latin hypercube (default 0)")
     c.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    c.add_argument("--service", metavar="URL", help="run the members on the service's workers at URL "
+                   "(the API key from RUNOUT_API_KEY) instead of locally")
     c.add_argument("--score", choices=sorted(calibrate_objectives()), default="csi",
                    help="what the best member is best at: csi (max), d2pc (min), foc (|FoC - 1| min), runout "
                         "(|runout difference along the thalweg| min)")

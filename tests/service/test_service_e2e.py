@@ -502,3 +502,48 @@ def test_calibration_over_two_workers(api, api_south, files, workers, tmp_path, 
     best = tomllib.loads(api.get(f"/v1/calibrations/{cal['id']}/results/best.toml").text.split("\n", 1)[1])
     assert best["model"]["rheology"]["mu"] == pytest.approx(float(rows[b]["model.rheology.mu"]))
     assert best["terrain"]["dtm"] == "inputs/dtm.tif"
+
+
+def test_runout_calibrate_on_the_service(server, files, workers, tmp_path, monkeypatch, capsys):
+    """``runout calibrate --service URL``: the scenario's files uploaded (the observed Shapefile
+    zipped on the way), the members on the workers, the products downloaded; a bad key is a 2."""
+    import csv
+    import shutil
+
+    import shapely
+    from pyogrio.raw import write
+
+    from engine.cli import main
+
+    d = tmp_path / "case"
+    d.mkdir()
+    shutil.copy(files["dtm"], d / "dtm.tif")
+    shutil.copy(files["release"], d / "release.tif")
+    sq = shapely.box(R.X0 + 10.0, R.Y0 - 40.0, R.X0 + 60.0, R.Y0 - 10.0)
+    write(d / "obs.shp", np.array([shapely.to_wkb(sq)], dtype=object), field_data=[], fields=[],
+          geometry_type="Polygon", crs=R.CRS, driver="ESRI Shapefile")
+    s = scenario(scenario__name="cli-remote")
+    toml = (f'[scenario]\nname = "cli-remote"\nend_time = {s["scenario"]["end_time"]}\noutput_interval = 0.5\n'
+            '[terrain]\ndtm = "dtm.tif"\n[release]\nraster = "release.tif"\nsolid_fraction = 0.6\n'
+            '[model]\nrheology = { law = "voellmy", mu = 0.2, xi = 500.0 }\npore_pressure = { model = "none" }\n'
+            '[numerics]\nfidelity = "screening"\nparticles = 200\n')
+    (d / "s.toml").write_text(toml)
+    monkeypatch.setenv("RUNOUT_API_KEY", "key-north-0123")
+    out = tmp_path / "cal"
+    args = ["calibrate", str(d / "s.toml"), "--observed", str(d / "obs.shp"), "--vary", "model.rheology.mu=0.1:0.4",
+            "--samples", "4", "--service", server, "--out", str(out)]
+    rc = main(args)
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    res = json.loads(cap.out)
+    assert res["members"] == 4 and res["failed"] == 0 and res["calibration"]
+    assert "4 / 4 members done" in cap.err
+    rows = list(csv.DictReader(open(out / "calibration.csv")))
+    assert len(rows) == 4 and all(r["status"] == "successful" for r in rows)
+    b = max(range(4), key=lambda i: float(rows[i]["CSI"]))
+    assert res["best_member"] == b and res["scores"]["CSI"] == pytest.approx(float(rows[b]["CSI"]))
+    assert (out / "best.toml").is_file() and (out / "calibration.png").read_bytes()[:4] == b"\x89PNG"
+    monkeypatch.setenv("RUNOUT_API_KEY", "wrong")
+    assert main(args[:-1] + [str(tmp_path / "cal2")]) == 2
+    assert capsys.readouterr().err.startswith("error: [")
+    assert not (tmp_path / "cal2").exists()
