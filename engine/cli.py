@@ -33,6 +33,28 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def progress_lines(name: str, end_time: float, interval: float = 5.0, stream=None):
+    """A progress callback writing one plain line to stderr at most every ``interval`` s of wall
+    time: simulated time, steps, particles and throughput (for runs without a terminal)."""
+    import time
+
+    t0 = time.perf_counter()
+    last = [-float("inf")]
+
+    def cb(frac, t, inf):
+        now = time.perf_counter()
+        if now - last[0] < interval:
+            return
+        last[0] = now
+        sps = inf.get("steps_per_s", 0.0)
+        n = inf.get("particles", 0)
+        print(f"progress: {name}: t = {t:.2f} / {end_time:.2f} s ({100 * frac:.0f} %), {inf.get('steps', 0)} steps, "
+              f"{n} particles, {sps:.0f} steps/s ({sps * n:.3g} particle-steps/s), {now - t0:.1f} s elapsed",
+              file=stream or sys.stderr, flush=True)
+
+    return cb
+
+
 def cmd_run(args) -> int:
     from engine import api
     from engine.config import load_scenario
@@ -67,6 +89,9 @@ def cmd_run(args) -> int:
 
                 summary = api.run(scn, path.parent, out, progress=cb)
                 prog.update(task, completed=scn.scenario.end_time)
+        elif not args.quiet:  # no terminal (a script, a scheduler): plain lines every few seconds
+            summary = api.run(scn, path.parent, out,
+                              progress=progress_lines(scn.scenario.name, scn.scenario.end_time, args.progress_interval))
         else:
             summary = api.run(scn, path.parent, out)
     except RunoutError as e:
@@ -77,6 +102,122 @@ def cmd_run(args) -> int:
             "volume_left_domain_m3", "mass_balance_error", "n_particles", "n_steps", "wall_s",
             "stopped_at_s", "stop_reason", "warnings"]
     print(json.dumps({k: summary.get(k) for k in keys} | {"model": summary["model"], "out": str(out)}, indent=2))
+    return 0
+
+
+def cmd_score(args) -> int:
+    """Scores of an existing run against an observed event (as a run with [observed] writes them)."""
+    from engine import api, gis
+    from engine.config import load_observed
+
+    obs = Path(args.observed)
+    raw = {"polygon" if gis.is_vector(obs) else "depth": str(obs), "layer": args.layer, "crs": args.crs,
+           "threshold": args.threshold, "thalweg": args.thalweg, "corridor_width": args.corridor_width,
+           "footprint": args.footprint, "simulated_threshold": args.simulated_threshold}
+    try:
+        ob = load_observed({k: v for k, v in raw.items() if v is not None})
+        sc = api.score_output(args.out_dir, ob, None, args.write)
+    except RunoutError as e:
+        return _err(e)
+    for w in sc.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
+    print(json.dumps(sc, indent=2))
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    """Members over the --vary ranges, each scored against the observed event; the best kept."""
+    import shutil
+    import time
+
+    from engine import calibrate
+
+    path = Path(args.scenario)
+    out = Path(args.out) if args.out else Path("out") / f"{path.stem}-calibration"
+    try:
+        if args.workers < 1:
+            raise RunoutError("must be >= 1", field="--workers")
+        if out.exists() and any(out.iterdir()) and not args.overwrite:
+            raise RunoutError(f"{out} exists and is not empty (use --overwrite)", field="--out")
+        base_raw, members, params = calibrate.plan(path, args.vary or [], args.samples, args.sampling, args.seed,
+                                                   args.observed)
+    except RunoutError as e:
+        return _err(e)
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    t0 = time.perf_counter()
+    n = len(members)
+    if args.service:
+        return _calibrate_remote(args, base_raw, path, out, n, t0)
+    if sys.stderr.isatty() and not args.quiet:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        with Progress(TextColumn("[bold]calibration"), BarColumn(), MofNCompleteColumn(),
+                      TextColumn("{task.fields[failed]} failed"), TimeElapsedColumn()) as prog:
+            task = prog.add_task("members", total=n, failed=0)
+            rows = calibrate.run_members(members, path.parent, out, args.workers,
+                                         lambda d, f, t: prog.update(task, completed=d, failed=f))
+    else:
+        def line(done, failed, total):
+            if not args.quiet:
+                rate = 60.0 * done / max(time.perf_counter() - t0, 1e-9)
+                print(f"progress: calibration: {done} / {total} members done, {failed} failed, "
+                      f"{args.workers} workers, {rate:.3g} members/min", file=sys.stderr, flush=True)
+
+        rows = calibrate.run_members(members, path.parent, out, args.workers, line)
+    wall = time.perf_counter() - t0
+    best = calibrate.write_products(out, base_raw, path.parent, params, rows, args.score)
+    for r in rows:
+        if r["status"] != "successful":
+            print(f"warning: member {r['member']} failed: {r.get('error')}", file=sys.stderr)
+    res = {"best_member": best["member"], "parameters": best["parameters"], "objective": args.score,
+           "scores": calibrate.flat_scores(best["scores"] or {}), "members": n, "failed": best["failed"],
+           "workers": args.workers, "wall_s": wall, "members_per_min": 60.0 * n / wall if wall > 0 else None,
+           "out": str(out)}
+    print(json.dumps(res, indent=2))
+    return 0 if best["member"] is not None else EXIT_INPUT
+
+
+def _calibrate_remote(args, base_raw: dict, path: Path, out: Path, n: int, t0: float) -> int:
+    """``runout calibrate --service URL``: the members on the service's workers (service/client.py)."""
+    import shutil
+    import time
+
+    from engine.calibrate import parse_vary
+
+    try:
+        from service.client import calibrate_remote
+    except ImportError:
+        return _err(RunoutError("the service package is not installed", field="--service"))
+
+    def line(done, failed, total):
+        if not args.quiet:
+            rate = 60.0 * done / max(time.perf_counter() - t0, 1e-9)
+            print(f"progress: calibration: {done} / {total} members done, {failed} failed, on {args.service}, "
+                  f"{rate:.3g} members/min", file=sys.stderr, flush=True)
+
+    try:
+        st = calibrate_remote(args.service, base_raw, path.parent, [parse_vary(v) for v in args.vary], args.samples,
+                              args.sampling, args.seed, args.score, out, line)
+    except RunoutError as e:
+        shutil.rmtree(out, ignore_errors=True)
+        return _err(e)
+    wall = time.perf_counter() - t0
+    best = json.loads((out / "calibration.json").read_text()) if (out / "calibration.json").is_file() else {}
+    from engine import calibrate
+
+    res = {"best_member": best.get("member"), "parameters": best.get("parameters"), "objective": args.score,
+           "scores": calibrate.flat_scores(best.get("scores") or {}), "members": n,
+           "failed": st.get("members_failed"), "service": args.service, "calibration": st["id"], "wall_s": wall,
+           "members_per_min": 60.0 * n / wall if wall > 0 else None, "out": str(out)}
+    print(json.dumps(res, indent=2))
     return 0
 
 
@@ -99,6 +240,12 @@ def cmd_schema(args) -> int:
     return 0
 
 
+def calibrate_objectives():
+    from engine.calibrate import OBJECTIVES
+
+    return OBJECTIVES
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="runout", description="Debris-flow runout: two-phase SPH with FD pore pressure.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -107,13 +254,46 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="output folder (default out/<scenario name>)")
     r.add_argument("--fidelity", choices=["screening", "standard", "high"])
     r.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--quiet", action="store_true", help="no progress bar or progress lines (warnings are still printed)")
+    r.add_argument("--progress-interval", type=float, default=5.0,
+                   help="seconds between progress lines when stderr is not a terminal (default 5)")
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("validate", help="check a scenario and its rasters without running")
     v.add_argument("scenario")
     v.set_defaults(func=cmd_validate)
-    sc = sub.add_parser("schema", help="print the scenario's JSON Schema (every key, law and range)")
-    sc.set_defaults(func=cmd_schema)
+    sh = sub.add_parser("schema", help="print the scenario's JSON Schema (every key, law and range)")
+    sh.set_defaults(func=cmd_schema)
+    sc = sub.add_parser("score", help="score an existing run against an observed event; writes scores.json")
+    sc.add_argument("out_dir", help="the run's output folder (max_depth.tif, deposit_depth.tif)")
+    sc.add_argument("observed", help="observed deposit or affected area: polygons (vector file) or a depth raster")
+    sc.add_argument("--layer", help="layer of the observed vector file")
+    sc.add_argument("--crs", help="CRS of an observed file that has none (EPSG:<code>, WKT, PROJJSON)")
+    sc.add_argument("--threshold", type=float, help="observed depth (m) above which a cell is observed (raster)")
+    sc.add_argument("--thalweg", help="line down the path (vector file): runout along it")
+    sc.add_argument("--corridor-width", type=float, help="full width (m) of the corridor about the thalweg (default 100)")
+    sc.add_argument("--footprint", choices=["max_depth", "deposit_depth"], help="simulated raster of the footprint")
+    sc.add_argument("--simulated-threshold", type=float, help="simulated depth (m) of the footprint (default: the run's report.front_threshold)")
+    sc.add_argument("--write", help="write scores.json here instead of into OUT_DIR")
+    sc.set_defaults(func=cmd_score)
+    c = sub.add_parser("calibrate", help="calibrate parameters against an observed event (members scored, best kept)")
+    c.add_argument("scenario")
+    c.add_argument("--observed", help="observed deposit or affected area: polygons (vector file) or a depth raster "
+                   "(default: the scenario's [observed])")
+    c.add_argument("--vary", action="append", metavar="KEY=LOW:HIGH|KEY=V1,V2,...",
+                   help="a numeric scenario key and its range or values, e.g. model.rheology.mu=0.1:0.4 (repeat)")
+    c.add_argument("--samples", type=int, help="members (Latin hypercube), or points per range (grid)")
+    c.add_argument("--sampling", choices=["lhs", "grid"], default="lhs", help="Latin hypercube (default) or grid")
+    c.add_argument("--seed", type=int, default=0, help="seed of the Latin hypercube (default 0)")
+    c.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    c.add_argument("--service", metavar="URL", help="run the members on the service's workers at URL "
+                   "(the API key from RUNOUT_API_KEY) instead of locally")
+    c.add_argument("--score", choices=sorted(calibrate_objectives()), default="csi",
+                   help="what the best member is best at: csi (max), d2pc (min), foc (|FoC - 1| min), runout "
+                        "(|runout difference along the thalweg| min)")
+    c.add_argument("--out", help="output folder (default out/<scenario>-calibration)")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    c.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
+    c.set_defaults(func=cmd_calibrate)
     w = sub.add_parser("warmup", help="compile the engine's kernels now (prints the seconds taken)")
     w.add_argument("--quiet", action="store_true", help="print only the total")
     w.set_defaults(func=cmd_warmup)
