@@ -40,7 +40,10 @@ def test_scenario_runs_end_to_end(path, tmp_path):
     out = tmp_path / "out"
     s = api.run(scn, path.parent, out)
     names = {p.name for p in out.iterdir()}
-    assert set(api.PRODUCTS) <= names, sorted(set(api.PRODUCTS) - names)
+    want = set(api.PRODUCTS) - ({"snapshots.nc"} if not scn.report.snapshots else set()) \
+        - ({"quicklook.png"} if not scn.report.quicklook else set())
+    assert want <= names, sorted(want - names)
+    assert ("scores.json" in names) == (scn.observed is not None)
     two = s["model"]["phases"] == 2
     assert set(TWO_PHASE_PRODUCTS) <= names if two else not set(TWO_PHASE_PRODUCTS) & names
     v0, ent, left, v1 = (s[k] for k in ("volume_initial_m3", "volume_eroded_m3", "volume_left_domain_m3",
@@ -49,7 +52,7 @@ def test_scenario_runs_end_to_end(path, tmp_path):
     if two:
         for ph in ("solid", "fluid"):
             assert abs(s["phases"][ph]["mass_balance_error"]) <= 1e-9
-    for name in names - {"summary.json", "timeseries.csv", "snapshots.nc", "quicklook.png"}:
+    for name in {n for n in names if n.endswith(".tif")}:
         with rasterio.open(out / name) as ds:
             a = ds.read(1, masked=True)
             assert np.isfinite(a.compressed()).all(), name
