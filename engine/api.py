@@ -35,9 +35,11 @@ PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif
             "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
 
 
-def inspect(scn: Scenario, base_dir: Path | str | None = None) -> dict:
-    """Validate the scenario's rasters and geometry without running; counts for limits."""
-    scene = build_scene(scn, base_dir)
+def inspect(scn: Scenario, base_dir: Path | str | None = None,
+            particle_limit: tuple[int, str] | None = None) -> dict:
+    """Validate the scenario's rasters and geometry without running; counts for limits.
+    ``particle_limit`` = (count, name): refused before the particles are made (``build_scene``)."""
+    scene = build_scene(scn, base_dir, particle_limit=particle_limit)
     model = _model_choice(scn, scene)
     saturated, stress = basal_stress(scn, model["phases"])
     return {"n_particles": int(scene.n), "n_cells": int(scene.terrain.z.size), "crs": scene.terrain.crs,

@@ -20,7 +20,8 @@ from engine.errors import ScenarioError
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    # inf and NaN are refused in every number of the schema (a +inf thickness failed the run at t = 0)
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------- [scenario]
@@ -55,6 +56,14 @@ class TerrainSection(_Strict):
     crs: str = Field("EPSG:32633", description="CRS written to the outputs of a generated terrain (its x, y are taken as that CRS's coordinates).")
     channel_depth: float = Field(5.0, ge=0.0, description="channel: depth of the V/U channel cut (m).")
     channel_width: float = Field(20.0, gt=0.0, description="channel: width of the channel (m).")
+
+    @field_validator("crs")
+    @classmethod
+    def _crs_text(cls, v):
+        from engine.crs_text import classify
+
+        classify(v)  # EPSG / OGC:CRS84 / WKT / PROJJSON only: never a path or URL (engine/crs_text.py)
+        return v
 
     @model_validator(mode="after")
     def _one(self):

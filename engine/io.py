@@ -24,6 +24,9 @@ def _open(path: Path, field: str):
     import rasterio
     from rasterio.errors import RasterioIOError
 
+    text = str(path)
+    if text.startswith("/vsi") or "://" in text:  # only plain files: no GDAL virtual file system
+        raise InputRasterError("not a plain file path", field=field)
     if not Path(path).is_file():
         raise InputRasterError(f"file not found: {path}", field=field)
     try:
@@ -32,6 +35,40 @@ def _open(path: Path, field: str):
             return rasterio.open(path)
     except RasterioIOError as e:
         raise InputRasterError(f"not a readable raster ({e})", field=field) from None
+
+
+def raster_header(path: Path, field: str) -> dict:
+    """Size, bands, data types and block shape of a raster from its header alone (no pixel is
+    read), so that limits are checked before any read allocates (``service/submit.py``)."""
+    with _open(path, field) as ds:
+        blocks = ds.block_shapes or [(ds.height, ds.width)]
+        return {"width": int(ds.width), "height": int(ds.height), "cells": int(ds.width) * int(ds.height),
+                "count": int(ds.count), "dtypes": list(ds.dtypes),
+                "block_cells": max(int(h) * int(w) for h, w in blocks)}
+
+
+def user_crs(value, field: str):
+    """A CRS from user data (a GeoJSON ``crs`` member): only the forms of ``engine.crs_text``,
+    each through its own parser, never GDAL's generic user-input one (which opens paths and URLs)."""
+    from rasterio.crs import CRS
+    from rasterio.errors import CRSError
+
+    from engine.crs_text import classify
+
+    try:
+        kind, v = classify(value)
+    except ValueError as e:
+        raise InputRasterError(str(e), field=field) from None
+    try:
+        if kind == "epsg":
+            return CRS.from_epsg(v)
+        if kind == "crs84":
+            return CRS.from_epsg(4326)  # lon, lat order as GeoJSON (rasterio keeps x = lon)
+        if kind == "wkt":
+            return CRS.from_wkt(v)
+        return CRS.from_dict(v)
+    except CRSError as e:
+        raise InputRasterError(f"not a valid CRS ({e})", field=field) from None
 
 
 def read_dtm(path: Path, field: str = "terrain.dtm") -> Terrain:
@@ -91,7 +128,6 @@ def transform_of(ter: Terrain):
 
 def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "bilinear") -> np.ndarray:
     """A raster (any CRS and grid) reprojected onto the terrain grid, south-up; nodata -> 0."""
-    from rasterio.crs import CRS
     from rasterio.warp import Resampling, reproject
 
     with _open(path, field) as ds:
@@ -103,10 +139,12 @@ def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "biline
             raise InputRasterError(f"cannot read the raster's pixels ({e})", field=field) from None
         src_tr, src_crs = ds.transform, ds.crs
     src_f = src.filled(np.nan)
+    if np.isinf(src_f).any():
+        raise InputRasterError("the raster holds infinite values", field=field)
     ny, nx = ter.z.shape
     dst = np.full((ny, nx), np.nan)
     reproject(src_f, dst, src_transform=src_tr, src_crs=src_crs, dst_transform=transform_of(ter),
-              dst_crs=CRS.from_user_input(ter.crs), resampling=getattr(Resampling, resampling),
+              dst_crs=user_crs(ter.crs, "terrain.crs"), resampling=getattr(Resampling, resampling),
               src_nodata=np.nan, dst_nodata=np.nan)
     dst = np.nan_to_num(dst, nan=0.0)
     return dst[::-1].copy()
@@ -129,9 +167,13 @@ def read_polygons_to_grid(path: Path, ter: Terrain, thickness: float | None, fie
         gj = json.loads(p.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise InputRasterError(f"not valid GeoJSON ({e})", field=field) from None
-    src_crs = "EPSG:4326"
+    src_crs = CRS.from_epsg(4326)
     if isinstance(gj.get("crs"), dict):
-        src_crs = gj["crs"].get("properties", {}).get("name", src_crs)
+        props = gj["crs"].get("properties")
+        name = props.get("name") if isinstance(props, dict) else None
+        if name is None:
+            raise InputRasterError("a GeoJSON crs member needs properties.name", field="release.crs")
+        src_crs = user_crs(name, "release.crs")
     feats = gj.get("features") if gj.get("type") == "FeatureCollection" else [gj]
     shapes = []
     for k, f in enumerate(feats or []):
@@ -139,9 +181,10 @@ def read_polygons_to_grid(path: Path, ter: Terrain, thickness: float | None, fie
         if not geom or geom.get("type") not in ("Polygon", "MultiPolygon"):
             raise InputRasterError(f"feature {k} is not a polygon", field=field)
         th = (f.get("properties") or {}).get("thickness", thickness)
-        if th is None or not float(th) > 0:
-            raise InputRasterError(f"feature {k}: thickness missing or not > 0", field="release.thickness")
-        g = transform_geom(CRS.from_user_input(src_crs), CRS.from_user_input(ter.crs), geom)
+        if isinstance(th, bool) or not isinstance(th, (int, float)) or not math.isfinite(th) or not th > 0:
+            raise InputRasterError(f"feature {k}: thickness missing, not a finite number or not > 0",
+                                   field="release.thickness")
+        g = transform_geom(src_crs, user_crs(ter.crs, "terrain.crs"), geom)
         shapes.append((g, float(th)))
     if not shapes:
         raise InputRasterError("no polygons", field=field)
@@ -159,7 +202,8 @@ def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NO
     arr = np.where(np.isfinite(grid), grid, nodata)[::-1].astype(np.float32)
     ny, nx = arr.shape
     profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float32",
-                   crs=ter.crs, transform=transform_of(ter), nodata=nodata)
+                   crs=user_crs(ter.crs, "terrain.crs") if ter.crs else None, transform=transform_of(ter),
+                   nodata=nodata)
     with MemoryFile() as mem:
         with mem.open(**profile) as ds:
             ds.write(arr, 1)

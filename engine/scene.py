@@ -92,7 +92,10 @@ def _zone(value, ter: Terrain, base, field: str, dim: int) -> np.ndarray | None:
     return g
 
 
-def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False) -> Scene:
+def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False,
+                particle_limit: tuple[int, str] | None = None) -> Scene:
+    """``particle_limit``: (count, name) of a deployment's limit; a spacing whose particle count,
+    estimated from the release area, exceeds it is refused before any particle is made."""
     base = Path(base) if base is not None else None
     dim = scn.scenario.dimension
     ter = load_terrain(scn, base)
@@ -117,6 +120,8 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
         rel_grid = _boxes_grid([b], ter, dim)
     elif r.raster is not None:
         rel_grid = io.read_to_grid(_path(base, r.raster), ter, "release.raster")
+        if not np.isfinite(rel_grid).all():
+            raise InputRasterError("release thickness not finite", field="release.raster")
         if (rel_grid < 0).any():
             raise InputRasterError("negative release thickness", field="release.raster")
     else:
@@ -146,7 +151,7 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
         ext_y = by[1] - by[0]
         area = len(xs_i) * ter.dx * (ter.dy if dim == 2 else 1.0)
     small = min(ext_x, ext_y) if dim == 2 else ext_x
-    s, warnings = _spacing(scn, nres, ter, dim, area, small)
+    s, warnings = _spacing(scn, nres, ter, dim, area, small, particle_limit)
     if s > small:
         raise ScenarioError(f"spacing {s:g} m is larger than the release ({small:g} m across)",
                             field="numerics.spacing")
@@ -182,6 +187,8 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     if drained is not None:
         drained = (drained > 0).astype(np.int8)
     erod = _zone(z.erodible_depth, ter, base, "zones.erodible_depth", dim)
+    if erod is not None and not np.isfinite(erod).all():
+        raise InputRasterError("erodible depth not finite", field="zones.erodible_depth")
     if erod is not None and (erod < 0).any():
         raise InputRasterError("negative erodible depth", field="zones.erodible_depth")
     walls = list(ter.walls)
@@ -202,7 +209,8 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     return Scene(ter, x, h0, H0, M, s, walls_a, drained, erod, origin, rel_grid, warnings)
 
 
-def _spacing(scn: Scenario, nres: dict, ter, dim: int, area: float, small: float):
+def _spacing(scn: Scenario, nres: dict, ter, dim: int, area: float, small: float,
+             particle_limit: tuple[int, str] | None = None):
     """The initial particle spacing and any warning about it.
 
     Given: ``numerics.spacing``, or a target count ``numerics.particles``. Else the preset:
@@ -226,6 +234,7 @@ def _spacing(scn: Scenario, nres: dict, ter, dim: int, area: float, small: float
         if count(s) > budget * 1.05:
             raise ScenarioError(f"{count(s):.3g} particles (release area {area:.4g} over spacing {s:.4g} m) "
                                 f"exceed numerics.max_particles = {budget}", field=key)
+        _check_limit(count(s), s, area, particle_limit, key)
         return s, []
     if dim == 1:
         s = small / nres["across"]
@@ -234,6 +243,15 @@ def _spacing(scn: Scenario, nres: dict, ter, dim: int, area: float, small: float
         s = min(nres["spacing_cells"] * cell, small / nres["across"])
     if count(s) > budget:
         s2 = for_count(budget)
+        _check_limit(count(s2), s2, area, particle_limit, "numerics.fidelity")
         return s2, [f"numerics.fidelity = {nm.fidelity!r} asks for {count(s):.3g} particles at spacing "
                     f"{s:.4g} m, over numerics.max_particles = {budget}: coarsened to {s2:.4g} m"]
+    _check_limit(count(s), s, area, particle_limit, "numerics.fidelity")
     return s, []
+
+
+def _check_limit(n: float, s: float, area: float, limit: tuple[int, str] | None, key: str) -> None:
+    """Refuse an estimated count over a deployment's limit (5 % slack: the lattice is rounded)."""
+    if limit is not None and n > limit[0] * 1.05:
+        raise ScenarioError(f"the release gives about {n:.3g} particles (area {area:.4g} over spacing {s:.4g} m), "
+                            f"above the limit {limit[1]} = {limit[0]}", field=key)

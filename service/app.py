@@ -16,7 +16,8 @@ from fastapi.responses import JSONResponse
 from service import errors
 from service.auth import KeyRing
 from service.errors import PayloadTooLarge, body
-from worker.settings import Settings
+from service.ratelimit import RateLimiter
+from worker.settings import Settings, no_network
 from worker.store import JobStore
 
 log = logging.getLogger("runout.api")
@@ -30,10 +31,15 @@ class Context:
     keys: KeyRing
     dispatcher: Any
     schedules: Any
+    limiter: RateLimiter
 
 
 class BodyLimit:
-    """ASGI middleware: refuse request bodies above ``limit`` bytes with 413."""
+    """ASGI middleware: refuse request bodies above ``limit`` bytes with 413, and answer an
+    unexpected error with a 500 body itself, so the connection stays usable.
+
+    A body without ``Content-Length`` (chunked) is counted as it arrives; once over the limit
+    the app's own answer to the cut-off body (FastAPI's 400) is replaced by the 413."""
 
     def __init__(self, app: Any, limit: int):
         self.app = app
@@ -47,20 +53,37 @@ class BodyLimit:
             if k == b"content-length" and v.isdigit() and int(v) > self.limit:
                 resp = JSONResponse(body("body", msg, "limit_exceeded"), status_code=413)
                 return await resp(scope, receive, send)
-        seen = 0
+        state = {"seen": 0, "over": False, "started": False}
 
         async def counted() -> dict:
-            nonlocal seen
             m = await receive()
             if m["type"] == "http.request":
-                seen += len(m.get("body", b""))
-                if seen > self.limit:
+                state["seen"] += len(m.get("body", b""))
+                if state["seen"] > self.limit:
+                    state["over"] = True
                     raise _TooLarge(msg)
             return m
 
+        async def guarded(message: dict) -> None:
+            if state["over"] and not state["started"]:
+                return  # the app's answer to a body cut off at the limit: the 413 below replaces it
+            if message["type"] == "http.response.start":
+                state["started"] = True
+            await send(message)
+
         try:
-            await self.app(scope, counted, send)
+            await self.app(scope, counted, guarded)
         except _TooLarge:
+            pass
+        except Exception:
+            if state["started"]:
+                raise
+            log.exception("internal error")
+            if not state["over"]:
+                resp = JSONResponse(body(None, "internal error", "internal_error"), status_code=500)
+                await resp(scope, receive, send)
+                return
+        if state["over"] and not state["started"]:
             resp = JSONResponse(body("body", msg, "limit_exceeded"), status_code=413)
             await resp(scope, receive, send)
 
@@ -80,23 +103,28 @@ def _components(settings: Settings, store: JobStore) -> tuple[Any, Any]:
         return dispatcher, schedules
     from worker.app import make_celery
     from worker.dispatch import CeleryDispatcher
-    from worker.schedules import RedisScheduleStore
+    from worker.schedules import FileScheduleStore
 
-    return CeleryDispatcher(make_celery(settings), settings.queue), RedisScheduleStore(settings.redis_url)
+    # schedules live in the job store, not in Redis: a Redis restart without persistence keeps them
+    return CeleryDispatcher(make_celery(settings), settings.queue), FileScheduleStore(store.root)
 
 
 def create_app(settings: Settings | None = None, dispatcher: Any = None, schedules: Any = None) -> FastAPI:
     """Build the API. ``dispatcher``/``schedules`` default to Celery + Redis (or local threads)."""
     settings = settings or Settings()
+    settings.check_startup()  # a visibility timeout below the longest run: refuse to start
+    no_network()
     store = JobStore(settings.job_store).ensure()
-    store.sweep_staging()
+    removed = store.sweep_staging()
+    if removed:
+        log.info("removed %d staging folders of dead processes", len(removed))
     keys = KeyRing.parse(settings.api_keys)
     if not len(keys):
         log.warning("RUNOUT_API_KEYS is not set: every request will be refused")
     if dispatcher is None or schedules is None:
         d, s = _components(settings, store)
         dispatcher, schedules = dispatcher or d, schedules or s
-    ctx = Context(settings, store, keys, dispatcher, schedules)
+    ctx = Context(settings, store, keys, dispatcher, schedules, RateLimiter(settings.rate_limit))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -129,23 +157,37 @@ def create_app(settings: Settings | None = None, dispatcher: Any = None, schedul
     def healthz() -> dict:
         return {"status": "ok", "version": VERSION}
 
-    @app.get("/readyz", tags=["health"], summary="Readiness: Redis answers and a worker consumes")
+    @app.get("/readyz", tags=["health"], summary="Readiness: Redis answers and a worker sees the same job store")
     def readyz(request: Request) -> JSONResponse:
         c = request.app.state.ctx
-        redis_ok, workers = False, 0
+        redis_ok, workers, other = False, 0, []
+        ping = getattr(c.dispatcher, "ping", None) or c.schedules.ping
         try:
-            redis_ok = bool(c.schedules.ping())
+            redis_ok = bool(ping())
         except Exception:
             redis_ok = False
+        mine = c.store.store_id()
         if redis_ok:
             try:
-                workers = int(c.dispatcher.workers())
+                stores = getattr(c.dispatcher, "worker_stores", None)
+                if stores is None:  # in-process threads share this process's store
+                    workers = int(c.dispatcher.workers())
+                else:
+                    for name, sid in sorted(stores().items()):
+                        if sid == mine:
+                            workers += 1
+                        else:
+                            other.append({"worker": name, "store_id": sid})
             except Exception:
                 workers = 0
         ready = redis_ok and workers > 0
-        return JSONResponse({"ready": ready, "redis": None if c.settings.local else redis_ok, "workers": workers,
-                             "mode": "local" if c.settings.local else "celery"},
-                            status_code=200 if ready else 503)
+        out = {"ready": ready, "redis": None if c.settings.local else redis_ok, "workers": workers,
+               "store_id": mine, "mode": "local" if c.settings.local else "celery"}
+        if other:
+            out["workers_other_store"] = other
+            out["message"] = (f"{len(other)} worker(s) see another job store than this API's "
+                              f"({c.store.root}): check their RUNOUT_JOB_STORE")
+        return JSONResponse(out, status_code=200 if ready else 503)
 
     return app
 

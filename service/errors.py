@@ -77,7 +77,7 @@ DOMAIN_ERRORS: list[tuple[type[Exception], int, str]] = [
 
 _STATUS_TYPES = {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found",
                  405: "method_not_allowed", 409: "conflict", 413: "limit_exceeded",
-                 415: "unsupported_media_type", 422: "invalid_input", 503: "unavailable"}
+                 415: "unsupported_media_type", 422: "invalid_input", 429: "rate_limited", 503: "unavailable"}
 
 
 def status_of(exc: Exception) -> tuple[int, str]:
@@ -134,6 +134,10 @@ def install(app: FastAPI) -> None:
         field = getattr(exc, "field", None)
         return JSONResponse(body(field, str(exc.detail), type_), status_code=exc.status_code,
                             headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(RecursionError)
+    async def _deep(_: Request, exc: RecursionError) -> JSONResponse:
+        return JSONResponse(body("body", "nested too deeply", "invalid_input"), status_code=422)
 
     @app.exception_handler(Exception)
     async def _internal(_: Request, exc: Exception) -> JSONResponse:

@@ -13,16 +13,18 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from engine.errors import RunoutError
 from service.auth import office_of
-from service.errors import Conflict, NotFound, Unavailable, from_domain
+from service.errors import Conflict, LimitExceeded, NotFound, Unavailable, from_domain
+from service.ratelimit import rate_limited
 from service.submit import inspect_scenario
 from service.views import ensemble_view, media_type
-from worker.ensembles import EnsembleSpec, create_ensemble, ensemble_view_state
+from worker.ensembles import EnsembleSpec, create_ensemble, ensemble_view_state, member_count
 from worker.execute import dismiss_job
-from worker.schedules import launch_ensemble, next_fire, to_iso, validate_cron
+from worker.schedules import launch_ensemble, next_fire, shortest_interval, to_iso, validate_cron
 from worker.store import DISMISSED, SUCCESSFUL, TERMINAL, is_id, now_iso, remove_tree, scoped_id
 
 router = APIRouter(prefix="/v1", tags=["ensembles"])
 Office = Annotated[str, Depends(office_of)]
+Submitter = Annotated[str, Depends(rate_limited)]
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")
 
 
@@ -37,17 +39,12 @@ def _create(request: Request, office: str, spec: EnsembleSpec, rerun: bool = Fal
             base = ctx.store.read_job(spec.base_job)
             if base is None or base.get("office") != office:
                 raise KeyError(spec.base_job)
-            params = member_params(spec, spec.seed or 0)
-            if len(params) > s.max_members:
-                from engine.errors import ScenarioError
-
-                raise ScenarioError(f"{len(params)} members exceed the limit RUNOUT_MAX_MEMBERS = {s.max_members}",
-                                    field="ensemble.members")
-            member_scenarios(ctx.store.job_scenario(spec.base_job), params[:1],
-                             ctx.store.job_dir(spec.base_job), s.max_end_time_s)
+            params = member_params(spec, spec.seed or 0, s.max_members)
+            member_scenarios(ctx.store.job_scenario(spec.base_job), params,
+                             ctx.store.job_dir(spec.base_job), s.max_end_time_s, s.max_frames)
             return {}, False
         return create_ensemble(ctx.store, office, spec, max_members=s.max_members, max_end_time_s=s.max_end_time_s,
-                               rerun=rerun, check=lambda scn, d: inspect_scenario(s, scn, d))
+                               max_frames=s.max_frames, rerun=rerun, check=lambda scn, d: inspect_scenario(s, scn, d))
     except KeyError:
         raise NotFound(f"no job {spec.base_job}", field="base_job") from None
     except RunoutError as e:
@@ -66,7 +63,7 @@ def _view(request: Request, ens: dict) -> dict:
 
 
 @router.post("/ensembles", status_code=202, summary="Run an ensemble over a submitted job")
-def submit_ensemble(request: Request, response: Response, spec: EnsembleSpec, office: Office,
+def submit_ensemble(request: Request, response: Response, spec: EnsembleSpec, office: Submitter,
                     rerun: Annotated[bool, Query()] = False) -> dict:
     ctx = request.app.state.ctx
     ens, launch = _create(request, office, spec, rerun=rerun)
@@ -125,7 +122,8 @@ def get_ensemble_result(request: Request, ens_id: str, name: str, office: Office
 # ----------------------------------------------------------------------------- schedules
 class ScheduleIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    cron: str = Field(..., description="Cron expression (UTC): 5 fields, or 6 with trailing seconds.")
+    cron: str = Field(..., max_length=200, description="Cron expression (UTC): 5 fields, or 6 with trailing seconds; "
+                      "fires at least RUNOUT_MIN_SCHEDULE_INTERVAL_S apart.")
     ensemble: EnsembleSpec
     name: str | None = Field(None, max_length=200)
     enabled: bool = True
@@ -144,11 +142,20 @@ def _own_schedule(request: Request, sid: str, office: str) -> dict:
 
 
 @router.post("/schedules", status_code=201, tags=["schedules"], summary="Run an ensemble on a cron schedule")
-def create_schedule(request: Request, response: Response, body: ScheduleIn, office: Office) -> dict:
+def create_schedule(request: Request, response: Response, body: ScheduleIn, office: Submitter) -> dict:
+    s = request.app.state.ctx.settings
     try:
         validate_cron(body.cron)
+        gap = shortest_interval(body.cron)
     except RunoutError as e:
         raise from_domain(e) from None
+    if gap < s.min_schedule_interval_s:
+        raise LimitExceeded(f"the schedule fires {gap:g} s apart, below the limit RUNOUT_MIN_SCHEDULE_INTERVAL_S = "
+                            f"{s.min_schedule_interval_s:g} s", field="cron")
+    n = member_count(body.ensemble)
+    if n > s.max_schedule_members:
+        raise LimitExceeded(f"a scheduled ensemble of {n} members, above the limit RUNOUT_MAX_SCHEDULE_MEMBERS = "
+                            f"{s.max_schedule_members}", field="ensemble.members")
     _create(request, office, body.ensemble, dry_run=True)
     now = datetime.now(UTC)
     sid = scoped_id("schedule", office, uuid.uuid4().hex)

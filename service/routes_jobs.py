@@ -10,12 +10,14 @@ from fastapi.responses import FileResponse
 
 from service.auth import office_of
 from service.errors import Conflict, NotFound
+from service.ratelimit import rate_limited
 from service.submit import Upload, accept_job
 from service.views import PRODUCTS, job_view, media_type
 from worker.store import SUCCESSFUL, TERMINAL, is_id
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 Office = Annotated[str, Depends(office_of)]
+Submitter = Annotated[str, Depends(rate_limited)]
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")
 
 
@@ -31,11 +33,12 @@ def own_job(request: Request, job_id: str, office: str) -> dict:
 @router.post("", status_code=202, summary="Submit a job",
              responses={200: {"description": "identical job exists (returned, not rerun)"},
                         202: {"description": "queued"}, 413: {"description": "a size limit"},
-                        422: {"description": "invalid scenario or inputs"}})
+                        422: {"description": "invalid scenario or inputs"},
+                        429: {"description": "RUNOUT_RATE_LIMIT reached (Retry-After)"}})
 def submit_job(
     request: Request,
     response: Response,
-    office: Office,
+    office: Submitter,
     dtm: Annotated[UploadFile, File(description="Terrain elevation, GeoTIFF in a projected CRS.")],
     release: Annotated[UploadFile, File(description="Release thickness GeoTIFF (any grid/CRS), or GeoJSON polygons.")],
     scenario: Annotated[str, Form(description="The scenario schema as JSON, file paths left out.")],

@@ -1,9 +1,12 @@
 """Accepting a job: save the uploads, validate everything, hash, publish, queue.
 
-Uploads are written into a staging folder of the store (``tmp/<uuid>/inputs``); the scenario's
-input paths are set to them; the engine validates the scenario (``load_scenario``) and the
-rasters (``api.inspect``); the limits are checked; then the folder is renamed to
-``jobs/<id>`` in one step and the task is queued by name. A refused job leaves nothing behind.
+Uploads are written into a staging folder of the store (``tmp/<host>-<pid>-<uuid>/inputs``); every
+uploaded raster's header (size, bands, blocks) is checked against ``RUNOUT_MAX_CELLS`` before a
+pixel is read; the scenario's input paths are set to them; the engine validates the scenario
+(``load_scenario``), the frame count is checked against ``RUNOUT_MAX_FRAMES``, the rasters are
+read (``api.inspect``, which refuses a particle count over ``RUNOUT_MAX_PARTICLES`` before making
+the particles); then the folder is renamed to ``jobs/<id>`` in one step (the job is ``accepted``
+in the store) and the task is queued by name. A refused job leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +31,8 @@ from service.errors import (
 )
 from worker.settings import Settings
 from worker.store import (
+    ACCEPTED,
+    RUNNING,
     TERMINAL,
     JobStore,
     new_job_record,
@@ -86,11 +92,31 @@ def _save(up: Upload, dest: Path, limit_bytes: int) -> dict:
     return {"file": f"inputs/{dest.name}", "sha256": h.hexdigest(), "bytes": size, "filename": up.filename}
 
 
+MAX_JSON_DEPTH = 32
+
+
+def json_depth(data: Any, limit: int = MAX_JSON_DEPTH) -> int:
+    """Nesting depth of parsed JSON, walked without recursion; stops counting past ``limit``."""
+    deepest, stack = 0, [(data, 1)]
+    while stack:
+        obj, d = stack.pop()
+        if isinstance(obj, (dict, list)):
+            deepest = max(deepest, d)
+            if deepest > limit:
+                return deepest
+            stack.extend((v, d + 1) for v in (obj.values() if isinstance(obj, dict) else obj))
+    return deepest
+
+
 def parse_scenario(text: str) -> dict:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
         raise Unprocessable(f"not valid JSON: {e.msg} at line {e.lineno} column {e.colno}", field="scenario") from None
+    except RecursionError:
+        raise Unprocessable(f"JSON nested deeper than {MAX_JSON_DEPTH} levels", field="scenario") from None
+    if json_depth(data) > MAX_JSON_DEPTH:
+        raise Unprocessable(f"JSON nested deeper than {MAX_JSON_DEPTH} levels", field="scenario")
     if not isinstance(data, dict):
         raise Unprocessable("must be a JSON object (the scenario schema without file paths)", field="scenario")
     for sec, key in PATH_KEYS:
@@ -111,8 +137,10 @@ def _release_geojson(path: Path, scenario: dict) -> None:
     feats = gj.get("features", [gj] if gj.get("type") == "Feature" else [])
     rel = scenario.setdefault("release", {})
     if rel.get("thickness") is None:
-        th = [((f or {}).get("properties") or {}).get("thickness") for f in feats]
-        if not th or any(not isinstance(t, (int, float)) for t in th):
+        th = [((f or {}).get("properties") or {}).get("thickness") if isinstance(f, dict) else None
+              for f in feats] if isinstance(feats, list) else []
+        if not th or any(isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0
+                         for t in th):
             raise Unprocessable("give release.thickness in the scenario or a numeric 'thickness' property on every feature",
                                 field="release.thickness")
         if len(set(th)) == 1:
@@ -136,10 +164,40 @@ def _engine(fn: Any, *args: Any) -> Any:
                             type_="input_raster_error") from None
 
 
+MAX_BANDS = 64
+
+
+def check_header(settings: Settings, path: Path, part: str) -> dict:
+    """Refuse a raster by its header (cells, bands, block size) before a pixel is read."""
+    from engine import io
+
+    head = _engine(io.raster_header, path, part)
+    if head["cells"] > settings.max_cells:
+        raise LimitExceeded(f"the raster declares {head['width']} x {head['height']} = {head['cells']} cells, above "
+                            f"the limit RUNOUT_MAX_CELLS = {settings.max_cells}", field=part, status=413)
+    if head["block_cells"] > settings.max_cells:
+        raise LimitExceeded(f"the raster declares blocks of {head['block_cells']} cells, above the limit "
+                            f"RUNOUT_MAX_CELLS = {settings.max_cells}", field=part, status=413)
+    if head["count"] > MAX_BANDS:
+        raise LimitExceeded(f"the raster has {head['count']} bands; at most {MAX_BANDS} (band 1 is read)",
+                            field=part, status=413)
+    return head
+
+
+def check_frames(settings: Settings, scn: Any, field_prefix: str = "") -> None:
+    """Refuse, before any run, more output times than ``RUNOUT_MAX_FRAMES``."""
+    sc = scn.scenario
+    if sc.end_time > settings.max_end_time_s:
+        raise LimitExceeded(f"end time {sc.end_time:g} s exceeds the limit RUNOUT_MAX_END_TIME_S = "
+                            f"{settings.max_end_time_s:g} s", field=f"{field_prefix}scenario.end_time")
+    frames = sc.end_time / sc.output_interval
+    if frames > settings.max_frames:
+        raise LimitExceeded(f"end_time / output_interval = {frames:.4g} output times, above the limit "
+                            f"RUNOUT_MAX_FRAMES = {settings.max_frames}", field=f"{field_prefix}scenario.output_interval")
+
+
 def check_limits(settings: Settings, scn: Any, info: dict) -> None:
-    if scn.scenario.end_time > settings.max_end_time_s:
-        raise LimitExceeded(f"end time {scn.scenario.end_time:g} s exceeds the limit RUNOUT_MAX_END_TIME_S = "
-                            f"{settings.max_end_time_s:g} s", field="scenario.end_time")
+    check_frames(settings, scn)
     cells = info.get("n_cells")
     if isinstance(cells, int) and cells > settings.max_cells:
         raise LimitExceeded(f"the DTM has {cells} cells, above the limit RUNOUT_MAX_CELLS = {settings.max_cells}",
@@ -160,7 +218,8 @@ def check_limits(settings: Settings, scn: Any, info: dict) -> None:
 def inspect_scenario(settings: Settings, scn: Any, base_dir: Path) -> dict:
     from engine import api
 
-    info = _engine(api.inspect, scn, base_dir) or {}
+    check_frames(settings, scn)
+    info = _engine(api.inspect, scn, base_dir, (settings.max_particles, "RUNOUT_MAX_PARTICLES")) or {}
     check_limits(settings, scn, info)
     return info
 
@@ -199,6 +258,8 @@ def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str
                 raise Unprocessable(f"not {what} (file starts with {head[:4]!r})", field=up.part,
                                     type_="input_raster_error")
             inputs[up.part] = _save(up, stage / "inputs" / name, limit)
+            if kind == "tiff":
+                check_header(settings, stage / "inputs" / name, up.part)
             if not isinstance(raw.get(sec, {}), dict):
                 raise Unprocessable("must be a table", field=sec)
             raw.setdefault(sec, {})[key] = f"inputs/{name}"
@@ -210,7 +271,7 @@ def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str
         job_id = scoped_id("job", office, run_id)
         existing = store.read_job(job_id)
         if existing is not None:
-            return _existing(store, dispatcher, existing, rerun)
+            return _existing(store, dispatcher, existing, rerun, settings)
         task_id = uuid.uuid4().hex
         rec = new_job_record(job_id, office, run_id, inputs, task_id, kind="job",
                              n_particles=info.get("n_particles"), n_cells=info.get("n_cells"),
@@ -218,7 +279,7 @@ def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str
         write_json_atomic(stage / "scenario.json", raw)
         write_json_atomic(stage / "job.json", rec)
         if not store.publish(stage, store.job_dir(job_id)):  # an identical submission won the race
-            return _existing(store, dispatcher, store.read_job(job_id) or rec, rerun)
+            return _existing(store, dispatcher, store.read_job(job_id) or rec, rerun, settings)
     finally:
         remove_tree(stage)
     try:
@@ -230,11 +291,50 @@ def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str
     return rec, True
 
 
-def _existing(store: JobStore, dispatcher: Any, rec: dict, rerun: bool) -> tuple[dict, bool]:
-    if not rerun or rec["status"] not in TERMINAL:
+def _stuck(store: JobStore, dispatcher: Any, rec: dict, settings: Settings | None) -> bool:
+    """An unfinished job no task or worker is working on (its task left the broker, or its
+    worker's heartbeat stopped)."""
+    stale = settings.stale_after if settings is not None else 35.0
+    if rec["status"] == RUNNING:
+        return store.heartbeat_age(rec["id"], rec) > stale
+    if rec["status"] == ACCEPTED:
+        live = getattr(dispatcher, "live_task_ids", None)
+        if live is None:
+            return False
+        try:
+            return rec.get("task_id") not in live()
+        except Exception:  # the broker is unreachable: queueing would fail anyway
+            return False
+    return False
+
+
+def _existing(store: JobStore, dispatcher: Any, rec: dict, rerun: bool,
+              settings: Settings | None = None) -> tuple[dict, bool]:
+    if not rerun:
         return rec, False
+    if rec["status"] not in TERMINAL:
+        if not _stuck(store, dispatcher, rec, settings):
+            return rec, False
+        from worker.sweep import requeue
+
+        st, tok, tid = rec["status"], rec.get("attempt_token"), rec.get("task_id")
+        try:
+            new = requeue(store, dispatcher, rec["id"], "rerun=true on a stuck job",
+                          lambda r: r["status"] == st and r.get("attempt_token") == tok and r.get("task_id") == tid)
+        except Exception as e:
+            raise _later(e) from None
+        return (new, True) if new is not None else (store.read_job(rec["id"]) or rec, False)
     task_id = uuid.uuid4().hex
     remove_tree(store.job_dir(rec["id"]) / "outputs")
     rec = store.update_job(rec["id"], lambda r: reset_job(r, task_id))
-    dispatcher.submit_job(rec["id"], task_id)
+    try:
+        dispatcher.submit_job(rec["id"], task_id)
+    except Exception as e:
+        raise _later(e) from None
     return rec, True
+
+
+def _later(e: Exception) -> Unavailable:
+    log.error("queueing a rerun failed: %s", e)
+    return Unavailable(f"the queue is not reachable ({type(e).__name__}); the job is kept as accepted and queued "
+                       "by the workers' sweep once the queue is back", field=None)

@@ -34,6 +34,15 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "broker_transport_options": transport,
         "result_backend_transport_options": {"visibility_timeout": settings.visibility_timeout},
         "broker_connection_retry_on_startup": True,
+        # a lost broker (Redis restarting) is waited for, never a reason to fail a job: the worker
+        # reconnects with backoff, running jobs go on, results are stored once Redis is back
+        "broker_connection_retry": True,
+        "broker_connection_max_retries": None,
+        "worker_cancel_long_running_tasks_on_connection_loss": False,
+        "result_backend_always_retry": True,
+        "result_backend_max_retries": 60,
+        # a pool process that grew past the limit during a job is replaced after it
+        "worker_max_memory_per_child": int(settings.worker_max_memory_mb * 1024),
         "task_acks_late": True,
         "task_reject_on_worker_lost": True,
         "worker_prefetch_multiplier": 1,

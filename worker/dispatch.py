@@ -13,10 +13,13 @@ from celery import Celery, chord
 
 from worker.app import TASK_AGGREGATE, TASK_RUN_JOB, TASK_RUN_MEMBER
 
+STORE_COMMAND = "runout_store"  # remote control command of the workers (worker.tasks): their store id
+
 
 class Dispatcher(Protocol):
     def submit_job(self, job_id: str, task_id: str) -> str: ...
     def submit_ensemble(self, ens_id: str, members: dict[str, str]) -> str: ...
+    def submit_aggregate(self, ens_id: str) -> str: ...
     def revoke(self, task_id: str) -> None: ...
     def workers(self) -> int: ...
     def close(self) -> None: ...
@@ -28,6 +31,7 @@ class CeleryDispatcher:
     def __init__(self, app: Celery, queue: str):
         self.app = app
         self.queue = queue
+        self._r = None
 
     def submit_job(self, job_id: str, task_id: str) -> str:
         self.app.send_task(TASK_RUN_JOB, args=[job_id], task_id=task_id, queue=self.queue)
@@ -46,8 +50,39 @@ class CeleryDispatcher:
         chord(header, app=self.app)(body)
         return agg_id
 
+    def submit_aggregate(self, ens_id: str) -> str:
+        agg_id = uuid.uuid4().hex
+        self.app.send_task(TASK_AGGREGATE, args=[ens_id], task_id=agg_id, queue=self.queue)
+        return agg_id
+
     def revoke(self, task_id: str) -> None:
         self.app.control.revoke(task_id)
+
+    def _redis(self):
+        if self._r is None:
+            import redis
+
+            self._r = redis.Redis.from_url(self.app.conf.broker_url, socket_timeout=3, socket_connect_timeout=2)
+        return self._r
+
+    def ping(self) -> bool:
+        """The broker answers."""
+        return bool(self._redis().ping())
+
+    def live_task_ids(self) -> set[str]:
+        """Ids of the tasks the broker holds: queued, or taken and not acknowledged."""
+        from worker.sweep import broker_task_ids
+
+        return broker_task_ids(self._redis(), self.queue)
+
+    def worker_stores(self, timeout: float = 1.0) -> dict[str, str | None]:
+        """Worker name -> the store id it sees (``.store-id`` of its RUNOUT_JOB_STORE)."""
+        replies = self.app.control.broadcast(STORE_COMMAND, reply=True, timeout=timeout) or []
+        out: dict[str, str | None] = {}
+        for rep in replies:
+            for name, ans in rep.items():
+                out[name] = ans.get("store_id") if isinstance(ans, dict) else None
+        return out
 
     def workers(self, timeout: float = 0.5) -> int:
         """Workers consuming the queue; returns on the first reply (so it is >= 1 when ready)."""

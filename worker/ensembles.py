@@ -13,7 +13,6 @@ grid point ``i mod len(grid)`` and a fresh draw of every distribution (``random.
 from __future__ import annotations
 
 import copy
-import itertools
 import json
 import math
 import os
@@ -47,7 +46,7 @@ from worker.store import (
 class Distribution(BaseModel):
     """A distribution of one scenario field, optionally truncated to [low, high]."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     dist: Literal["uniform", "normal", "lognormal"] = Field(..., description="uniform(low, high), normal(mean, sd), lognormal(mu, sigma of log).")
     low: float | None = Field(None, description="Lower bound (required for uniform).")
     high: float | None = Field(None, description="Upper bound (required for uniform).")
@@ -64,6 +63,10 @@ class Distribution(BaseModel):
             raise ValueError(f"{self.dist} needs {', '.join(missing)}")
         if self.low is not None and self.high is not None and not self.high > self.low:
             raise ValueError("high must be greater than low")
+        if self.dist == "lognormal" and abs(self.mu) + 8.0 * self.sigma > 700.0:  # type: ignore[arg-type]
+            raise ValueError("lognormal needs |mu| + 8 sigma <= 700 (exp of larger draws overflows)")
+        if self.dist == "normal" and abs(self.mean) + 8.0 * self.sd > 1e300:  # type: ignore[arg-type]
+            raise ValueError("normal needs |mean| + 8 sd <= 1e300")
         return self
 
     def sample(self, rng: random.Random) -> float:
@@ -82,22 +85,22 @@ class Distribution(BaseModel):
 
 
 class Thresholds(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    depth: list[float] = Field(default_factory=lambda: [0.1, 0.5, 1.0], description="Depths (m) whose exceedance probability of max depth is mapped.")
-    speed: list[float] = Field(default_factory=lambda: [1.0, 5.0], description="Speeds (m/s) whose exceedance probability of max speed is mapped.")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    depth: list[float] = Field(default_factory=lambda: [0.1, 0.5, 1.0], max_length=20, description="Depths (m) whose exceedance probability of max depth is mapped (finite, at most 20).")
+    speed: list[float] = Field(default_factory=lambda: [1.0, 5.0], max_length=20, description="Speeds (m/s) whose exceedance probability of max speed is mapped (finite, at most 20).")
 
 
 class EnsembleSpec(BaseModel):
     """An ensemble over a submitted job (``base_job``)."""
 
-    model_config = ConfigDict(extra="forbid")
-    base_job: str = Field(..., description="Id of a job of the same office; its inputs and scenario are the base.")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    base_job: str = Field(..., max_length=64, description="Id of a job of the same office; its inputs and scenario are the base.")
     members: int | None = Field(None, ge=1, description="Member count (default: the size of the sweep grid).")
-    sweeps: dict[str, list[float]] = Field(default_factory=dict, description="Dotted scenario path -> list of values (grid).")
-    distributions: dict[str, Distribution] = Field(default_factory=dict, description="Dotted scenario path -> distribution.")
-    seed: int | None = Field(None, description="Seed of the draws (default: derived from the ensemble id).")
+    sweeps: dict[str, list[float]] = Field(default_factory=dict, max_length=20, description="Dotted scenario path -> list of values (grid).")
+    distributions: dict[str, Distribution] = Field(default_factory=dict, max_length=20, description="Dotted scenario path -> distribution.")
+    seed: int | None = Field(None, ge=0, lt=2**63, description="Seed of the draws (default: derived from the ensemble id).")
     thresholds: Thresholds = Field(default_factory=Thresholds)
-    percentiles: list[float] = Field(default_factory=lambda: [10.0, 50.0, 90.0], description="Percentiles of max depth to map, 0-100.")
+    percentiles: list[float] = Field(default_factory=lambda: [10.0, 50.0, 90.0], max_length=20, description="Percentiles of max depth to map, 0-100 (at most 20).")
 
     @model_validator(mode="after")
     def _check(self):
@@ -139,23 +142,50 @@ def set_path(data: dict, dotted: str, value: Any) -> None:
     d[keys[-1]] = value
 
 
-def member_params(spec: EnsembleSpec, seed: int) -> list[dict[str, float]]:
-    """The parameter values of every member (see the module docstring)."""
+def _grid_point(sweeps: dict[str, list[float]], keys: list[str], i: int) -> dict[str, float]:
+    """Point ``i`` of the cartesian product of the sweeps in ``keys`` order (last key fastest),
+    as ``itertools.product`` orders it, without building the product."""
+    p: dict[str, float] = {}
+    for k in reversed(keys):
+        i, j = divmod(i, len(sweeps[k]))
+        p[k] = sweeps[k][j]
+    return {k: p[k] for k in keys}
+
+
+def member_count(spec: EnsembleSpec) -> int:
+    """How many members the spec makes, without making them."""
+    if spec.members is not None:
+        return spec.members
+    return math.prod(len(v) for v in spec.sweeps.values()) if spec.sweeps else 1
+
+
+def member_params(spec: EnsembleSpec, seed: int, max_members: int | None = None) -> list[dict[str, float]]:
+    """The parameter values of every member (see the module docstring); a spec with more
+    members than ``max_members`` is refused before any is made."""
+    n_all = member_count(spec)
+    if max_members is not None and n_all > max_members:
+        raise ScenarioError(f"{n_all} members exceed the limit RUNOUT_MAX_MEMBERS = {max_members}", field="members")
     keys = sorted(spec.sweeps)
-    grid = list(itertools.product(*(spec.sweeps[k] for k in keys))) or [()]
-    n = spec.members or len(grid)
+    size = math.prod(len(spec.sweeps[k]) for k in keys) if keys else 1
+    n = spec.members or size
     rng = random.Random(seed)
     out = []
     for i in range(n):
-        p = dict(zip(keys, grid[i % len(grid)], strict=True))
+        p = _grid_point(spec.sweeps, keys, i % size)
         for path in sorted(spec.distributions):
-            p[path] = spec.distributions[path].sample(rng)
+            try:
+                v = spec.distributions[path].sample(rng)
+            except (OverflowError, ValueError) as e:
+                raise ScenarioError(f"the distribution cannot be drawn from ({e})", field=f"distributions.{path}") from None
+            if not math.isfinite(v):
+                raise ScenarioError("the distribution drew a non-finite value", field=f"distributions.{path}")
+            p[path] = v
         out.append(p)
     return out
 
 
 def member_scenarios(base_raw: dict, params: list[dict[str, float]], base_dir: Any,
-                     max_end_time_s: float | None = None) -> list[tuple[dict, Any]]:
+                     max_end_time_s: float | None = None, max_frames: int | None = None) -> list[tuple[dict, Any]]:
     """(raw scenario, validated Scenario) of each member; errors name the swept field."""
     from engine.config import load_scenario
 
@@ -186,6 +216,10 @@ def member_scenarios(base_raw: dict, params: list[dict[str, float]], base_dir: A
         if max_end_time_s is not None and scn.scenario.end_time > max_end_time_s:
             raise ScenarioError(f"end time {scn.scenario.end_time:g} s exceeds the limit RUNOUT_MAX_END_TIME_S = {max_end_time_s:g} s",
                                 field="scenario.end_time")
+        frames = scn.scenario.end_time / scn.scenario.output_interval
+        if max_frames is not None and frames > max_frames:
+            raise ScenarioError(f"end_time / output_interval = {frames:.4g} output times, above the limit "
+                                f"RUNOUT_MAX_FRAMES = {max_frames}", field="scenario.output_interval")
         out.append((raw, scn))
     return out
 
@@ -205,7 +239,8 @@ def ensemble_id_of(office: str, base_run_id: str, spec: EnsembleSpec, fire_key: 
 
 
 def create_ensemble(store: JobStore, office: str, spec: EnsembleSpec, *, max_members: int,
-                    max_end_time_s: float | None = None, fire_key: str | None = None,
+                    max_end_time_s: float | None = None, max_frames: int | None = None,
+                    fire_key: str | None = None,
                     rerun: bool = False, check: Callable[[Any, Any], None] | None = None,
                     extra: dict | None = None) -> tuple[dict, bool]:
     """Create (or find) an ensemble and its member jobs; returns (record, needs_launch).
@@ -226,10 +261,10 @@ def create_ensemble(store: JobStore, office: str, spec: EnsembleSpec, *, max_mem
         return existing, False
 
     seed = spec.seed if spec.seed is not None else int(ens_id[:8], 16)
-    params = member_params(spec, seed)
+    params = member_params(spec, seed, max_members)
     if len(params) > max_members:
         raise ScenarioError(f"{len(params)} members exceed the limit RUNOUT_MAX_MEMBERS = {max_members}", field="members")
-    members = member_scenarios(store.job_scenario(spec.base_job), params, base_dir, max_end_time_s)
+    members = member_scenarios(store.job_scenario(spec.base_job), params, base_dir, max_end_time_s, max_frames)
     touchy = ("numerics", "release", "terrain", "scenario.dimension")
     if check is not None and any(p.startswith(touchy) for p in set().union(*params)):
         for _, scn in members:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import threading
 import time
 import traceback
 import uuid
@@ -66,13 +67,47 @@ def mark_failed(store: JobStore, job_id: str, message: str, field: str | None = 
     return result_of(rec)
 
 
+class Heartbeat:
+    """Touches the job's heartbeat file every ``interval`` seconds on a thread while a job runs,
+    so the sweep (``worker.sweep``) can tell a running job from one whose worker died."""
+
+    def __init__(self, store: JobStore, job_id: str, interval: float):
+        self.store, self.job_id, self.interval = store, job_id, interval
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._loop, name=f"heartbeat-{job_id[:8]}", daemon=True)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.interval):
+            try:
+                self.store.heartbeat(self.job_id)
+            except OSError as e:  # the store is briefly unreachable: try again next time
+                log.warning("job %s: heartbeat failed: %s", self.job_id, e)
+
+    def __enter__(self) -> Heartbeat:
+        self.store.heartbeat(self.job_id)
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._stop.set()
+        self._t.join(timeout=5)
+
+
+class JobMissing(LookupError):
+    """The task's job is not in this worker's store (a wrong RUNOUT_JOB_STORE, or a lagging share)."""
+
+
 def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: int = 3,
-                on_progress: Callable[[float, float, dict], None] | None = None) -> dict:
-    """Run job ``job_id`` to a terminal state; returns ``{"job": id, "status": state}``."""
+                on_progress: Callable[[float, float, dict], None] | None = None,
+                heartbeat_s: float = 10.0, stale_after_s: float = 35.0) -> dict:
+    """Run job ``job_id`` to a terminal state; returns ``{"job": id, "status": state}``.
+
+    Raises ``JobMissing`` when the store has no such job (the caller retries the task). A job
+    that another attempt is running, with a heartbeat younger than ``stale_after_s``, is left
+    to it (``{"status": "running"}``): a task delivered twice runs once."""
     rec = store.read_job(job_id)
     if rec is None:
-        log.warning("job %s: not in the store, skipped", job_id)
-        return {"job": job_id, "status": "missing"}
+        raise JobMissing(f"job {job_id} is not in the job store {store.root}")
     job_dir = store.job_dir(job_id)
     if rec["status"] == SUCCESSFUL and (job_dir / "outputs").is_dir():
         return result_of(rec)
@@ -85,6 +120,8 @@ def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: in
     def claim(r: dict) -> None:
         if r["status"] in TERMINAL:
             return
+        if r["status"] == RUNNING and r.get("attempt_token") and store.heartbeat_age(job_id, r) < stale_after_s:
+            return  # another attempt is alive
         r["attempts"] = int(r.get("attempts", 0)) + 1
         if r["attempts"] > max_attempts:
             claimed["over"] = True
@@ -92,6 +129,7 @@ def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: in
         claimed["ok"] = True
         r["status"] = RUNNING
         r["attempt_token"] = token
+        r["heartbeat"] = time.time()
         r["worker"] = worker or f"pid-{os.getpid()}"
         r["started"] = now_iso()
         r["progress"] = 0.0
@@ -132,7 +170,10 @@ def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: in
         if state["stop"]:
             raise api.Cancelled("job dismissed or taken over by another attempt")
         if on_progress is not None:
-            on_progress(fraction, sim_time, info or {})
+            try:
+                on_progress(fraction, sim_time, info or {})
+            except Exception as e:  # progress to the broker is best effort: never fail the job for it
+                log.debug("job %s: progress report failed: %s", job_id, e)
 
     work = job_dir / f".work-{token}"
     out = work / "outputs"
@@ -140,7 +181,8 @@ def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: in
     try:
         work.mkdir()
         scn = load_scenario(store.job_scenario(job_id), base_dir=job_dir)
-        summary = api.run(scn, job_dir, out, progress=progress)
+        with Heartbeat(store, job_id, heartbeat_s):
+            summary = api.run(scn, job_dir, out, progress=progress)
     except api.Cancelled:
         remove_tree(work)
         cur = store.read_job(job_id) or rec

@@ -1,15 +1,15 @@
 """Schedules: a cron expression and an ensemble spec, fired by a periodic tick.
 
 Beat runs ``runout.tick_schedules`` every ``RUNOUT_BEAT_TICK_S``; the tick (in a worker) reads
-the schedules from Redis and fires every due one once: a ``SET NX`` claim per (schedule, fire
-time) makes concurrent ticks harmless. A missed fire (beat down) fires once, then the schedule
+the schedules from the job store (``schedules/<id>.json``, so they survive a Redis restart with
+or without persistence) and fires every due one once: an ``O_EXCL`` marker file per (schedule,
+fire time) makes concurrent ticks harmless. A missed fire (beat down) fires once, then the schedule
 moves to its next time after now. Cron: 5 fields (minute hour day month weekday), or 6 with a
 trailing seconds field (croniter's convention).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 from datetime import UTC, datetime
@@ -23,14 +23,26 @@ from worker.store import now_iso, read_json, write_json_atomic
 
 log = logging.getLogger("runout.schedules")
 
-KEY_PREFIX = "runout:schedule:"
-KEY_SET = "runout:schedules"
-
 
 def validate_cron(cron: str) -> None:
     n = len(cron.split())
     if n not in (5, 6) or not croniter.is_valid(cron):
         raise ScenarioError("not a valid cron expression (5 fields, or 6 with trailing seconds)", field="cron")
+
+
+def shortest_interval(cron: str, fires: int = 100) -> float:
+    """The shortest gap (s) between consecutive fires over the next ``fires`` fires."""
+    try:
+        it = croniter(cron, datetime.now(UTC))
+        prev = it.get_next(datetime)
+        gap = float("inf")
+        for _ in range(fires):
+            nxt = it.get_next(datetime)
+            gap = min(gap, (nxt - prev).total_seconds())
+            prev = nxt
+    except Exception as e:  # croniter gives up on dates that never come (30 February)
+        raise ScenarioError(f"the cron expression does not fire regularly ({type(e).__name__})", field="cron") from None
+    return gap
 
 
 def next_fire(cron: str, after: datetime) -> datetime:
@@ -55,47 +67,8 @@ class ScheduleStore(Protocol):
     def ping(self) -> bool: ...
 
 
-class RedisScheduleStore:
-    """Schedules as JSON strings in Redis (one key each, plus a set of ids)."""
-
-    def __init__(self, redis_url: str):
-        import redis
-
-        self.r = redis.Redis.from_url(redis_url, socket_timeout=5, socket_connect_timeout=2)
-
-    def list_all(self) -> list[dict]:
-        ids = sorted(x.decode() for x in self.r.smembers(KEY_SET))
-        if not ids:
-            return []
-        vals = self.r.mget([KEY_PREFIX + i for i in ids])
-        return [json.loads(v) for v in vals if v]
-
-    def get(self, sid: str) -> dict | None:
-        v = self.r.get(KEY_PREFIX + sid)
-        return json.loads(v) if v else None
-
-    def create(self, rec: dict) -> None:
-        self.r.set(KEY_PREFIX + rec["id"], json.dumps(rec))
-        self.r.sadd(KEY_SET, rec["id"])
-
-    def replace(self, rec: dict) -> bool:
-        """Update a schedule only if it still exists (a concurrent delete wins)."""
-        return bool(self.r.set(KEY_PREFIX + rec["id"], json.dumps(rec), xx=True))
-
-    def delete(self, sid: str) -> bool:
-        n = self.r.delete(KEY_PREFIX + sid)
-        self.r.srem(KEY_SET, sid)
-        return bool(n)
-
-    def claim(self, sid: str, fire: str) -> bool:
-        return bool(self.r.set(f"runout:schedule-fired:{sid}:{fire}", "1", nx=True, ex=7 * 24 * 3600))
-
-    def ping(self) -> bool:
-        return bool(self.r.ping())
-
-
 class FileScheduleStore:
-    """Schedules as JSON files in the job store (``serve --local``, no Redis)."""
+    """Schedules as JSON files in the job store (the API, the tick and ``serve --local``)."""
 
     def __init__(self, root: Path):
         self.dir = Path(root) / "schedules"
@@ -127,9 +100,22 @@ class FileScheduleStore:
         marker = self.dir / f".fired-{sid}-{fire.replace(':', '')}"
         try:
             os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-            return True
         except FileExistsError:
             return False
+        self._prune()
+        return True
+
+    def _prune(self, older_than_s: float = 7 * 24 * 3600.0) -> None:
+        """Remove fire markers older than a week (a fire is never claimed that late)."""
+        import time
+
+        limit = time.time() - older_than_s
+        for m in self.dir.glob(".fired-*"):
+            try:
+                if m.stat().st_mtime < limit:
+                    m.unlink()
+            except FileNotFoundError:
+                pass
 
     def ping(self) -> bool:
         return True
@@ -154,7 +140,7 @@ def tick(store: Any, schedules: ScheduleStore, dispatcher: Any, settings: Any,
             spec = EnsembleSpec.model_validate(s["ensemble"])
             ens, launch = create_ensemble(
                 store, s["office"], spec, max_members=settings.max_members,
-                max_end_time_s=settings.max_end_time_s, fire_key=f"{s['id']}@{fire}",
+                max_end_time_s=settings.max_end_time_s, max_frames=settings.max_frames, fire_key=f"{s['id']}@{fire}",
                 extra={"schedule": s["id"]})
             if launch:
                 launch_ensemble(store, dispatcher, ens)

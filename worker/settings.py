@@ -39,7 +39,25 @@ class Settings(BaseSettings):
     )
     restore_interval_s: float = Field(10.0, gt=0, description="How often workers look for tasks of lost workers (s).")
     beat_tick_s: float = Field(30.0, gt=0, description="Interval of beat's tick that fires due schedules (s).")
+    max_frames: int = Field(10_000, gt=0, description="Most output times of one run, end_time / output_interval; 422 above.")
     max_attempts: int = Field(3, gt=0, description="A job whose worker died this many times is failed.")
+    heartbeat_s: float = Field(10.0, gt=0, description="A worker running a job touches the job's heartbeat this often (s).")
+    stale_after_s: float | None = Field(
+        None, gt=0, description="A running job whose heartbeat is older than this (s) lost its worker and is "
+        "re-queued by the sweep. Default: 3 x heartbeat_s + 5 s.")
+    sweep_s: float = Field(60.0, gt=0, description="Every worker sweeps the job store this often (s) and at start: "
+                           "accepted jobs without a queued task and running jobs without a heartbeat are re-queued.")
+    requeue_grace_s: float = Field(30.0, ge=0, description="An accepted job is re-queued by the sweep only once its "
+                                   "task has been missing from the broker this long (s) after it was queued.")
+    missing_retries: int = Field(5, ge=0, description="A worker that cannot find a task's job in its store retries "
+                                 "the task this many times (backoff 1, 2, 4 ... s) before it gives the job up to the sweep.")
+    worker_max_memory_mb: float = Field(
+        1024.0, gt=0, description="A worker's pool process that holds more than this after a job (MB) is replaced, "
+        "so its memory goes back to the system (Celery worker_max_memory_per_child).")
+    rate_limit: int = Field(120, ge=0, description="Submissions (jobs, ensembles, schedules) per office and minute "
+                            "of one API process; 429 with Retry-After above. 0: no limit.")
+    min_schedule_interval_s: float = Field(300.0, ge=0, description="Shortest interval between two fires of a schedule (s); 422 below.")
+    max_schedule_members: int = Field(50, gt=0, description="Most members of a scheduled ensemble; 422 above.")
     io_retries: int = Field(3, ge=0, description="Retries of a job after an I/O error (OSError).")
     local_workers: int = Field(1, gt=0, description="`serve --local`: threads that run jobs in-process.")
     queue: str = Field("runout", description="Celery queue of the jobs.")
@@ -56,6 +74,37 @@ class Settings(BaseSettings):
         if self.visibility_timeout_s is not None:
             return self.visibility_timeout_s
         return self.max_run_s + 600.0
+
+    @property
+    def stale_after(self) -> float:
+        return self.stale_after_s if self.stale_after_s is not None else 3.0 * self.heartbeat_s + 5.0
+
+    def check_startup(self) -> None:
+        """Refuse settings that would break delivery (called where the API and workers start).
+
+        Redis delivers a task again once it was unacknowledged for the visibility timeout; a
+        timeout at or below the longest run (RUNOUT_MAX_RUN_S + the hard limit's 60 s) would
+        run a healthy long job twice."""
+        longest = self.max_run_s + 60.0
+        if self.visibility_timeout <= longest:
+            raise ValueError(
+                f"RUNOUT_VISIBILITY_TIMEOUT_S = {self.visibility_timeout:g} s must exceed the longest run, "
+                f"RUNOUT_MAX_RUN_S + 60 s = {longest:g} s (or a healthy long job is delivered twice); "
+                "raise it, lower RUNOUT_MAX_RUN_S, or leave RUNOUT_VISIBILITY_TIMEOUT_S unset")
+        if self.stale_after <= self.heartbeat_s:
+            raise ValueError(f"RUNOUT_STALE_AFTER_S = {self.stale_after:g} s must exceed RUNOUT_HEARTBEAT_S = "
+                             f"{self.heartbeat_s:g} s")
+
+
+def no_network() -> None:
+    """Switch PROJ's and GDAL's network access off in this process and its children (the API
+    and the workers call it at start, before rasterio is loaded): user data holds only CRS text
+    (``engine/crs_text.py``) and plain files of the job's folder, nothing is ever fetched."""
+    import os
+
+    os.environ["PROJ_NETWORK"] = "OFF"
+    os.environ["CPL_VSIL_CURL_ALLOWED_EXTENSIONS"] = ".runout-no-network"
+    os.environ.setdefault("GDAL_HTTP_TIMEOUT", "1")
 
 
 @lru_cache(maxsize=1)

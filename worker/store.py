@@ -7,7 +7,13 @@ Layout under ``RUNOUT_JOB_STORE``::
     jobs/<job id>/inputs/           dtm.tif, release.tif | release.geojson, permeable.tif, erodible.tif
     jobs/<job id>/outputs/          the engine's products (appear at once, by rename)
     ensembles/<id>/ensemble.json    ensemble record; ensembles/<id>/outputs/ the aggregate rasters
-    tmp/                            staging of uploads (same file system, so publishing is a rename)
+    tmp/<host>-<pid>-<uuid>/        staging of uploads (same file system, so publishing is a rename)
+    schedules/<id>.json             schedules (``worker.schedules.FileScheduleStore``)
+    .store-id                       a random id made once: the API and the workers compare theirs
+    jobs/<job id>/.heartbeat        touched every ``RUNOUT_HEARTBEAT_S`` by the worker running the job
+
+The store, not Redis, is the record of every job: a job is ``accepted`` here before its task is
+queued, and ``worker.sweep`` re-queues jobs whose task or worker was lost.
 
 Read-modify-write of a record holds an exclusive ``flock`` on a lock file next to it, so the
 API (cancel) and a worker (progress) never lose each other's update.
@@ -21,6 +27,7 @@ import json
 import os
 import re
 import shutil
+import socket
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -97,10 +104,27 @@ class JobStore:
         self.ensembles = self.root / "ensembles"
         self.staging = self.root / "tmp"
 
+    STORE_ID = ".store-id"
+
     def ensure(self) -> JobStore:
         for d in (self.jobs, self.ensembles, self.staging):
             d.mkdir(parents=True, exist_ok=True)
+        marker = self.root / self.STORE_ID
+        if not marker.exists():
+            try:  # the first process to make the store names it; O_EXCL keeps a single id
+                fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+                with os.fdopen(fd, "w") as f:
+                    f.write(uuid.uuid4().hex + "\n")
+            except FileExistsError:
+                pass
         return self
+
+    def store_id(self) -> str | None:
+        """The id in ``.store-id`` (None: not a job store yet)."""
+        try:
+            return (self.root / self.STORE_ID).read_text().strip() or None
+        except OSError:
+            return None
 
     # ------------------------------------------------------------------ paths
     def job_dir(self, job_id: str) -> Path:
@@ -115,8 +139,9 @@ class JobStore:
 
     # ------------------------------------------------------------------ staging
     def new_staging(self) -> Path:
+        """A fresh staging folder, named ``<host>-<pid>-<uuid>`` so a sweep can tell a dead owner."""
         self.ensure()
-        d = self.staging / uuid.uuid4().hex
+        d = self.staging / f"{_host()}-{os.getpid()}-{uuid.uuid4().hex}"
         d.mkdir()
         return d
 
@@ -131,17 +156,46 @@ class JobStore:
             raise
         return True
 
-    def sweep_staging(self, older_than_s: float = 3600.0) -> None:
-        """Remove staging folders a crashed API process left behind."""
+    def sweep_staging(self, older_than_s: float = 3600.0) -> list[str]:
+        """Remove staging folders a crashed process left behind: at once when their owner
+        (``<host>-<pid>-...`` on this host) is dead, else once older than ``older_than_s``."""
+        removed: list[str] = []
         if not self.staging.exists():
-            return
+            return removed
         limit = time.time() - older_than_s
+        host = _host()
         for d in self.staging.iterdir():
             try:
-                if d.stat().st_mtime < limit:
+                dead = False
+                parts = d.name.rsplit("-", 2)
+                if len(parts) == 3 and parts[0] == host and parts[1].isdigit():
+                    dead = not _pid_alive(int(parts[1]))
+                if dead or d.stat().st_mtime < limit:
                     shutil.rmtree(d, ignore_errors=True)
+                    removed.append(d.name)
             except FileNotFoundError:
                 pass
+        return removed
+
+    # ------------------------------------------------------------------ heartbeats
+    def heartbeat(self, job_id: str) -> None:
+        """Touch the job's heartbeat file (the worker running it, every RUNOUT_HEARTBEAT_S)."""
+        path = self.job_dir(job_id) / ".heartbeat"
+        try:
+            os.utime(path)
+        except FileNotFoundError:
+            path.touch()
+
+    def heartbeat_age(self, job_id: str, rec: Record | None = None) -> float:
+        """Seconds since the running attempt last showed life (heartbeat file or claim)."""
+        times = []
+        try:
+            times.append((self.job_dir(job_id) / ".heartbeat").stat().st_mtime)
+        except FileNotFoundError:
+            pass
+        if rec is not None and isinstance(rec.get("heartbeat"), (int, float)):
+            times.append(float(rec["heartbeat"]))
+        return time.time() - max(times) if times else float("inf")
 
     # ------------------------------------------------------------------ records
     @contextmanager
@@ -199,6 +253,21 @@ class JobStore:
         out.sort(key=lambda r: (r.get("created", ""), r.get("id", "")), reverse=True)
         return out
 
+    def all_records(self, kind: str = "jobs") -> Iterator[Record]:
+        """Every job (``kind = "jobs"``) or ensemble record of every office (the sweep)."""
+        folder, name = (self.jobs, self.JOB_FILE) if kind == "jobs" else (self.ensembles, self.ENSEMBLE_FILE)
+        if not folder.exists():
+            return
+        for d in folder.iterdir():
+            if d.name.startswith("."):
+                continue
+            try:
+                rec = read_json(d / name)
+            except (OSError, ValueError):
+                continue
+            if rec is not None:
+                yield rec
+
     def list_jobs(self, office: str) -> list[Record]:
         return self._list(self.jobs, self.JOB_FILE, office)
 
@@ -220,6 +289,22 @@ class JobStore:
         for p in d.iterdir():
             if p.name.startswith((".work-", ".trash-")) and p.name != keep:
                 shutil.rmtree(p, ignore_errors=True)
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname())[:64] or "host"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def new_job_record(job_id: str, office: str, run_id: str, inputs: dict[str, dict],
@@ -252,7 +337,7 @@ def new_job_record(job_id: str, office: str, run_id: str, inputs: dict[str, dict
 
 def reset_job(rec: Record, task_id: str) -> Record:
     """Reset a finished job for a rerun (its outputs are removed by the caller)."""
-    for k in ("started", "finished", "model", "error", "timings", "summary", "attempt_token", "worker"):
+    for k in ("started", "finished", "model", "error", "timings", "summary", "attempt_token", "worker", "heartbeat"):
         rec.pop(k, None)
     rec.update(status=ACCEPTED, message="queued (rerun)", progress=0.0, sim_time_s=0.0,
                attempts=0, task_id=task_id, created=now_iso(), started=None, finished=None, error=None)

@@ -1,6 +1,7 @@
 """Fixtures of the service tests: a real Redis, real Celery worker processes, a real uvicorn.
 
-Everything runs against Redis DB 15 (flushed at the start) and a temporary job store.
+Everything runs against Redis DB 15 (or RUNOUT_TEST_REDIS_DB; flushed at the start) and a temporary job
+store; tests/service/test_reliability.py starts its own Redis server for the restart test.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from svc_procs import ROOT, Proc, Workers
 # DB 15 unless RUNOUT_TEST_REDIS_DB names another (two checkouts testing at once on one Redis)
 REDIS_URL = f"redis://127.0.0.1:6379/{int(os.environ.get('RUNOUT_TEST_REDIS_DB', '15'))}"
 KEYS = {"north": "key-north-0123", "south": "key-south-4567"}
-VISIBILITY_S = 15
+MAX_RUN_S = 300
 
 
 def _redis_ping() -> bool:
@@ -62,8 +63,15 @@ def service_env(redis_server, store_dir) -> dict[str, str]:
         "RUNOUT_REDIS_URL": redis_server,
         "RUNOUT_JOB_STORE": str(store_dir),
         "RUNOUT_API_KEYS": ",".join(f"{o}={k}" for o, k in KEYS.items()),
-        "RUNOUT_VISIBILITY_TIMEOUT_S": str(VISIBILITY_S),
+        "RUNOUT_MAX_RUN_S": str(MAX_RUN_S),  # visibility timeout: its default, MAX_RUN_S + 600 s
         "RUNOUT_RESTORE_INTERVAL_S": "1",
+        # a lost worker's job is re-queued by the sweep within seconds (heartbeat stale after 4 s)
+        "RUNOUT_HEARTBEAT_S": "1",
+        "RUNOUT_STALE_AFTER_S": "4",
+        "RUNOUT_SWEEP_S": "1",
+        "RUNOUT_REQUEUE_GRACE_S": "3",
+        "RUNOUT_MIN_SCHEDULE_INTERVAL_S": "1",
+        "RUNOUT_RATE_LIMIT": "0",
         "RUNOUT_BEAT_TICK_S": "1",
         "RUNOUT_MAX_END_TIME_S": "600",
         "RUNOUT_MAX_PARTICLES": "5000",
