@@ -97,15 +97,14 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="session")
-def server(service_env, workers, tmp_path_factory):
-    """A real uvicorn serving ``create_app`` from the environment."""
+def start_api(env: dict, log_dir: Path) -> tuple[str, Proc]:
+    """A real uvicorn serving ``create_app`` from ``env``; (base URL, process)."""
     port = _free_port()
     args = [sys.executable, "-m", "uvicorn", "--factory", "service.app:app_from_env", "--host", "127.0.0.1",
             "--port", str(port), "--log-level", "warning"]
-    p = Proc("uvicorn", args, service_env, tmp_path_factory.mktemp("apilogs"))
+    p = Proc("uvicorn", args, env, log_dir)
     url = f"http://127.0.0.1:{port}"
-    for _ in range(200):
+    for _ in range(300):
         if not p.alive():
             raise RuntimeError(f"uvicorn died:\n{p.tail()}")
         try:
@@ -113,8 +112,19 @@ def server(service_env, workers, tmp_path_factory):
                 break
         except httpx.HTTPError:
             time.sleep(0.1)
-    yield url
+    return url, p
+
+
+@pytest.fixture(scope="session")
+def server_proc(service_env, workers, tmp_path_factory):
+    url, p = start_api(service_env, tmp_path_factory.mktemp("apilogs"))
+    yield url, p
     p.stop()
+
+
+@pytest.fixture(scope="session")
+def server(server_proc):
+    return server_proc[0]
 
 
 @pytest.fixture(scope="session")

@@ -74,3 +74,12 @@ def write_release_geojson(path: Path, thickness: float | None = 1.0) -> Path:
          "geometry": {"type": "Polygon", "coordinates": [list(map(list, zip(lon, lat, strict=True)))]}}]}
     path.write_text(json.dumps(gj))
     return path
+
+
+def write_sparse(path: Path, nx: int, ny: int, crs: str = CRS, cell: float = 1.0) -> Path:
+    """A tiled GeoTIFF declaring nx x ny float32 cells with no block written (a few KB on disk)."""
+    with rasterio.open(path, "w", driver="GTiff", width=nx, height=ny, count=1, dtype="float32", crs=crs,
+                       transform=from_origin(X0, Y0, cell, cell), tiled=True, blockxsize=256, blockysize=256,
+                       sparse_ok=True, nodata=0.0):
+        pass
+    return path

@@ -178,7 +178,7 @@ def test_job_end_to_end(api, files, store_dir, tmp_path, capsys):
     (scenario(scenario__end_time=-1.0), "scenario.end_time", 422),
     (scenario(model__rheology__law="no-such-law"), "model.rheology", 422),
     (scenario(scenario__end_time=5000.0), "scenario.end_time", 422),
-    (scenario(numerics__particles=20000), "numerics", 422),
+    (scenario(numerics__particles=20000), "numerics.particles", 422),
     ("{not json", "scenario", 422),
     (scenario(terrain__dtm="/etc/passwd"), "terrain.dtm", 422),
 ])
