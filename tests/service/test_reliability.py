@@ -181,6 +181,7 @@ def test_redis_restart_loses_no_job(service_env, tmp_path_factory):
                 time.sleep(0.2)
             assert states[:2] == ["running", "running"] and states[2:] == ["accepted"] * 4, states
 
+            t_kill = time.time()
             rds.kill()  # Redis gone: the queue with the 4 waiting tasks and the 2 taken ones is lost
             down = c.get("/v1/schedules")
             assert down.status_code == 200 and {s["id"] for s in down.json()["schedules"]} == set(sched), down.text
@@ -197,6 +198,10 @@ def test_redis_restart_loses_no_job(service_env, tmp_path_factory):
             recs = [record(store, j) for j in ids]
             assert [r["attempts"] for r in recs] == [1] * 6, [(r["attempts"], r["message"]) for r in recs]
             assert all(r.get("requeues", 0) >= 1 for r in recs[2:]), [r.get("requeues") for r in recs]
+            from datetime import datetime
+
+            finished = [datetime.fromisoformat(r["finished"].replace("Z", "+00:00")).timestamp() for r in recs]
+            assert min(finished[:2]) > t_kill, "the two long jobs ended before the restart: nothing was tested"
             assert {s["id"] for s in c.get("/v1/schedules").json()["schedules"]} == set(sched)
             ready = c.get("/readyz").json()
             assert ready["ready"] and ready["workers"] == 2, ready
@@ -226,9 +231,10 @@ def test_raster_headers_refused_before_reading(api, files, server_proc, store_di
 
 
 def test_particles_and_frames_refused_before_work(api, files, server_proc):
-    r = submit(api, files, scenario("fine", spacing=0.005, particles=None))
-    assert r.status_code == 422 and r.json()["error"]["field"] == "numerics.spacing", r.text
-    assert "RUNOUT_MAX_PARTICLES" in r.json()["error"]["message"]
+    for spacing, limit in ((0.005, "numerics.max_particles"), (0.05, "RUNOUT_MAX_PARTICLES")):
+        r = submit(api, files, scenario("fine", spacing=spacing, particles=None))
+        assert r.status_code == 422 and r.json()["error"]["field"] == "numerics.spacing", r.text
+        assert limit in r.json()["error"]["message"], r.text
     scn = scenario("frames")
     scn["scenario"].update(end_time=3.0, output_interval=1e-6)
     r = submit(api, files, scn)
