@@ -11,6 +11,8 @@ x-runout: &runout
     RUNOUT_MAX_CELLS: ${RUNOUT_MAX_CELLS:-4000000}
     RUNOUT_MAX_PARTICLES: ${RUNOUT_MAX_PARTICLES:-200000}
     RUNOUT_MAX_END_TIME_S: ${RUNOUT_MAX_END_TIME_S:-3600}
+    RUNOUT_MAX_FRAMES: ${RUNOUT_MAX_FRAMES:-10000}
+    RUNOUT_RATE_LIMIT: ${RUNOUT_RATE_LIMIT:-120}
   volumes:
     - jobs:/data/jobs
   depends_on:
@@ -21,7 +23,9 @@ x-runout: &runout
 services:
   redis:
     image: redis:7-alpine
-    command: ["redis-server", "--appendonly", "yes"]   # schedules survive a Redis restart
+    # AOF keeps queued tasks across a restart; jobs and schedules live in the job store and
+    # survive a Redis restart without it (the workers' sweep queues lost tasks again)
+    command: ["redis-server", "--appendonly", "yes"]
     volumes:
       - redis:/data
     healthcheck:
