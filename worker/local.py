@@ -27,11 +27,15 @@ class LocalDispatcher:
         self._ticker: threading.Thread | None = None
 
     def _run(self, job_id: str) -> dict:
-        from worker.execute import execute_job, mark_failed
+        from worker.execute import JobMissing, execute_job, mark_failed
 
         for attempt in range(self.settings.io_retries + 1):
             try:
-                return execute_job(self.store, job_id, worker="local", max_attempts=self.settings.max_attempts)
+                return execute_job(self.store, job_id, worker="local", max_attempts=self.settings.max_attempts,
+                                   heartbeat_s=self.settings.heartbeat_s, stale_after_s=self.settings.stale_after)
+            except JobMissing as e:  # removed meanwhile: nothing to run
+                log.warning("%s", e)
+                return {"job": job_id, "status": "missing"}
             except OSError as e:
                 if attempt == self.settings.io_retries:
                     return mark_failed(self.store, job_id, f"I/O error: {e}", type_="io_error")

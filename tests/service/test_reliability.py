@@ -444,3 +444,33 @@ def test_rate_limit_and_schedule_limits(tmp_path, redis_server, files):
         assert c.get("/v1/jobs").status_code == 200  # reading is not limited
         assert c.post("/v1/jobs", files=parts(files), data={"scenario": "{}"},
                       headers={"X-API-Key": "s"}).status_code == 422  # another office has its own window
+
+
+def test_rerun_requeues_a_stuck_job(tmp_path, redis_server, files):
+    """A job accepted in the store whose task Redis lost: the same submission answers 200 with
+    the record; with rerun=true it is queued again (a new task id, now in Redis)."""
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from worker.settings import Settings
+    from worker.sweep import broker_task_ids
+
+    queue = f"runout-stuck-{uuid.uuid4().hex[:6]}"
+    s = Settings(job_store=tmp_path, api_keys="north=k", redis_url=redis_server, queue=queue, max_particles=5000)
+    r = redis.Redis.from_url(redis_server)
+    with TestClient(create_app(s), headers={"X-API-Key": "k"}) as c:
+        first = submit(c, files, scenario("stuck"))
+        assert first.status_code == 202, first.text
+        jid = first.json()["id"]
+        t1 = record(tmp_path, jid)["task_id"]
+        assert t1 in broker_task_ids(r, queue)
+        again = submit(c, files, scenario("stuck"), params={"rerun": "true"})
+        assert again.status_code == 200 and record(tmp_path, jid)["task_id"] == t1  # its task is queued: not stuck
+        r.delete(queue)  # the task is lost (a Redis restart)
+        assert submit(c, files, scenario("stuck")).status_code == 200
+        again = submit(c, files, scenario("stuck"), params={"rerun": "true"})
+        assert again.status_code == 202, again.text
+        rec = record(tmp_path, jid)
+        assert rec["status"] == "accepted" and rec["task_id"] != t1 and "rerun=true" in rec["message"]
+        assert rec["task_id"] in broker_task_ids(r, queue)
+    r.delete(queue)

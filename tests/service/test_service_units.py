@@ -333,3 +333,125 @@ def test_cli_registers_subcommands():
     a = p.parse_args(["worker", "--concurrency", "2", "--loglevel", "debug"])
     assert a.concurrency == 2 and a.loglevel == "debug" and callable(a.func)
     assert callable(p.parse_args(["beat"]).func)
+
+
+# ----------------------------------------------------------------------------- durable state (issue 12)
+class _Sent:
+    """Records what a sweep queues (the sweep's dispatcher protocol)."""
+
+    def __init__(self):
+        self.jobs, self.aggregates = [], []
+
+    def submit_job(self, job_id, task_id):
+        self.jobs.append((job_id, task_id))
+        return task_id
+
+    def submit_aggregate(self, ens_id):
+        self.aggregates.append(ens_id)
+        return "agg-" + ens_id
+
+
+def _age_record(store, jid, **fields):
+    store.update_job(jid, lambda r: r.update(fields))
+
+
+def test_sweep_requeues_lost_tasks_and_dead_workers_only(tmp_path):
+    from worker.sweep import sweep
+
+    store = JobStore(tmp_path)
+    s = Settings(job_store=tmp_path, heartbeat_s=1, stale_after_s=4, requeue_grace_s=3)
+    old = "2020-01-01T00:00:00.000Z"
+    lost, live, young, dead, alive, done = (make_job(store, tmp_path, job_id=c * 32) for c in "123456")
+    _age_record(store, lost, created=old, task_id="t-lost")
+    _age_record(store, live, created=old, task_id="t-live")  # its task is in the broker
+    _age_record(store, young, task_id="t-young")  # just queued: within the grace
+    _age_record(store, dead, status="running", attempt_token="a", heartbeat=time.time() - 60)
+    _age_record(store, alive, status="running", attempt_token="b", heartbeat=time.time() - 60)
+    store.heartbeat(alive)  # its worker touches the heartbeat file
+    _age_record(store, done, status="successful", created=old)
+    sent = _Sent()
+    out = sweep(store, sent, {"t-live"}, s)
+    assert sorted(out["accepted"]) == [lost] and out["running"] == [dead], out
+    assert sorted(j for j, _ in sent.jobs) == sorted([lost, dead])
+    for jid in (lost, dead):
+        r = store.read_job(jid)
+        assert r["status"] == "accepted" and r["task_id"] == dict(sent.jobs)[jid] and r["requeues"] == 1
+        assert r.get("attempt_token") is None and "re-queued" in r["message"]
+    assert store.read_job(alive)["status"] == "running" and store.read_job(live)["task_id"] == "t-live"
+    assert store.read_job(done)["status"] == "successful"
+    # the re-queued task is now the live one: a second sweep queues nothing more
+    assert sweep(store, sent, {t for _, t in sent.jobs} | {"t-live", "t-young"}, s)["accepted"] == []
+
+
+def test_sweep_sends_a_lost_aggregate(tmp_path):
+    from worker.sweep import sweep
+
+    store = JobStore(tmp_path)
+    m1, m2 = (make_job(store, tmp_path, job_id=c * 32) for c in "ab")
+    old = "2020-01-01T00:00:00.000Z"
+    for m in (m1, m2):
+        _age_record(store, m, status="successful")
+        rec = store.read_job(m)
+        rec["updated"] = old
+        write_json_atomic(store.job_dir(m) / "job.json", rec)
+    eid = "e" * 32
+    store.ensemble_dir(eid).mkdir(parents=True)
+    write_json_atomic(store.ensemble_dir(eid) / "ensemble.json",
+                      {"id": eid, "office": "north", "status": "accepted", "members": [m1, m2], "updated": old})
+    sent = _Sent()
+    assert sweep(store, sent, set(), Settings(job_store=tmp_path))["aggregate"] == [eid]
+    assert sent.aggregates == [eid] and store.read_ensemble(eid)["aggregate_task"] == "agg-" + eid
+    assert sweep(store, sent, set(), Settings(job_store=tmp_path))["aggregate"] == []  # within the grace now
+
+
+def test_a_second_delivery_leaves_a_live_attempt_alone(tmp_path):
+    from worker.execute import JobMissing
+
+    store = JobStore(tmp_path)
+    jid = make_job(store, tmp_path)
+    _age_record(store, jid, status="running", attempt_token="other", heartbeat=time.time())
+    assert execute_job(store, jid, stale_after_s=30)["status"] == "running"
+    assert store.read_job(jid)["attempts"] == 0
+    with pytest.raises(JobMissing):
+        execute_job(store, "f" * 32)
+
+
+def test_startup_settings_and_worker_memory():
+    from worker.app import celery_config
+
+    with pytest.raises(ValueError, match="RUNOUT_VISIBILITY_TIMEOUT_S"):
+        Settings(max_run_s=3600, visibility_timeout_s=3000).check_startup()
+    Settings(max_run_s=3600).check_startup()
+    c = celery_config(Settings(worker_max_memory_mb=512))
+    assert c["worker_max_memory_per_child"] == 512 * 1024 and c["broker_connection_max_retries"] is None
+
+
+def test_unexpected_error_is_a_500_body_not_a_dropped_connection(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+
+    app = create_app(Settings(job_store=tmp_path, api_keys="north=k", local=True, beat_tick_s=60))
+
+    def boom():
+        raise RuntimeError("a bug")
+
+    app.add_api_route("/boom", boom)
+    with TestClient(app) as c:  # an exception escaping the app would be raised here
+        r = c.get("/boom")
+        assert r.status_code == 500 and r.json()["error"]["type"] == "internal_error"
+        assert c.get("/healthz").status_code == 200
+
+
+def test_crs_text_forms():
+    from engine.crs_text import classify
+
+    assert classify("EPSG:2056") == ("epsg", 2056)
+    assert classify("urn:ogc:def:crs:EPSG::32633") == ("epsg", 32633)
+    assert classify("urn:ogc:def:crs:OGC:1.3:CRS84")[0] == "crs84"
+    assert classify('GEOGCS["WGS 84",DATUM["x",SPHEROID["a",6378137,298.25]]]')[0] == "wkt"
+    assert classify({"type": "GeographicCRS", "name": "x"})[0] == "projjson"
+    for bad in ("http://127.0.0.1/x", "/etc/passwd", "./crs.wkt", "+init=epsg:4326", "/vsicurl/http://x",
+                'PROJCS["x",EXTENSION["PROJ4","+proj=longlat +nadgrids=/etc/passwd"]]', "file:///etc/x", 12):
+        with pytest.raises(ValueError):
+            classify(bad)
