@@ -4,7 +4,8 @@ A CRS string handed to GDAL's or PROJ's "user input" parser may be a file path, 
 ``+init=`` file reference, which the parser opens or fetches. A CRS from a scenario or an
 uploaded GeoJSON is therefore accepted only as
 
-* ``EPSG:<code>`` or ``urn:ogc:def:crs:EPSG:[version]:<code>``,
+* ``EPSG:<code>`` or ``urn:ogc:def:crs:EPSG:[version]:<code>`` (and ``ESRI:``, ``IGNF:``, ``IAU_2015:``,
+  ``NKG:``, ``OGC:`` codes of PROJ's own database, as a GeoTIFF's CRS may be written),
 * ``OGC:CRS84`` (``urn:ogc:def:crs:OGC:1.3:CRS84``, the GeoJSON default),
 * inline WKT (WKT1 or WKT2, starting with its CRS keyword and ``[``), or
 * inline PROJJSON (a JSON object, as text or parsed),
@@ -22,6 +23,7 @@ import re
 from typing import Any
 
 _EPSG = re.compile(r"^(?:EPSG:(\d{1,6})|urn:ogc:def:crs:EPSG:[0-9.]*:(\d{1,6}))$", re.I)
+_AUTH = re.compile(r"^(ESRI|IGNF|IAU_2015|NKG|OGC):([A-Za-z0-9_.]{1,32})$")
 _CRS84 = re.compile(r"^(?:OGC:CRS84|urn:ogc:def:crs:OGC:(?:1\.3)?:CRS84)$", re.I)
 _WKT = re.compile(r"^\s*(?:PROJCS|GEOGCS|GEOCCS|COMPD_CS|VERT_CS|PROJCRS|PROJECTEDCRS|GEOGCRS|GEOGRAPHICCRS|"
                   r"GEODCRS|GEODETICCRS|BOUNDCRS|COMPOUNDCRS|VERTCRS|VERTICALCRS|ENGCRS|ENGINEERINGCRS|LOCAL_CS)\s*\[", re.I)
@@ -33,7 +35,8 @@ HELP = "give EPSG:<code>, urn:ogc:def:crs:EPSG::<code>, OGC:CRS84, inline WKT or
 
 
 def classify(value: Any) -> tuple[str, Any]:
-    """``("epsg", code)``, ``("crs84", None)``, ``("wkt", text)`` or ``("projjson", dict)``;
+    """``("epsg", code)``, ``("crs84", None)``, ``("auth", (authority, code))``, ``("wkt", text)`` or
+    ``("projjson", dict)``;
     ``ValueError`` for anything else (a path, a URL, a file or grid reference)."""
     if isinstance(value, dict):
         text = json.dumps(value)
@@ -50,6 +53,9 @@ def classify(value: Any) -> tuple[str, Any]:
         return "epsg", int(m.group(1) or m.group(2))
     if _CRS84.match(v):
         return "crs84", None
+    m = _AUTH.match(v)
+    if m:
+        return "auth", (m.group(1), m.group(2))
     if _WKT.match(v) or v.startswith("{"):
         if _FORBIDDEN.search(v):
             raise ValueError(f"a CRS with a file, grid or network reference is not accepted; {HELP}")

@@ -64,6 +64,8 @@ def user_crs(value, field: str):
             return CRS.from_epsg(v)
         if kind == "crs84":
             return CRS.from_epsg(4326)  # lon, lat order as GeoJSON (rasterio keeps x = lon)
+        if kind == "auth":
+            return CRS.from_authority(*v)
         if kind == "wkt":
             return CRS.from_wkt(v)
         return CRS.from_dict(v)

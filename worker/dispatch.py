@@ -75,7 +75,7 @@ class CeleryDispatcher:
 
         return broker_task_ids(self._redis(), self.queue)
 
-    def worker_stores(self, timeout: float = 1.0) -> dict[str, str | None]:
+    def worker_stores(self, timeout: float = 0.5) -> dict[str, str | None]:
         """Worker name -> the store id it sees (``.store-id`` of its RUNOUT_JOB_STORE)."""
         replies = self.app.control.broadcast(STORE_COMMAND, reply=True, timeout=timeout) or []
         out: dict[str, str | None] = {}
