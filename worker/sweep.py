@@ -105,7 +105,8 @@ def sweep(store: JobStore, dispatcher: Any, live_ids: set[str], settings: Any) -
         except (KeyError, OSError) as e:  # removed meanwhile, or an unreadable folder
             log.debug("sweep: job %s skipped: %s", jid, e)
     for ens in list(store.all_records("ensembles")):
-        if ens.get("status") in TERMINAL or _age(ens.get("updated")) <= grace:
+        if ens.get("status") in TERMINAL or _age(ens.get("updated")) <= grace or \
+                ens.get("aggregate_task") in live_ids:  # its aggregate waits in the queue
             continue
         members = [store.read_job(m) or {} for m in ens.get("members", [])]
         if members and all(m.get("status") in TERMINAL for m in members) and \

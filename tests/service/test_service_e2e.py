@@ -264,7 +264,8 @@ def test_cancel(api, files, store_dir):
 
 
 def test_killed_worker_job_finishes_on_another(api, files, workers):
-    """SIGKILL the worker running a job; after the visibility timeout another worker runs it.
+    """SIGKILL the worker running a job; once its heartbeat is stale the sweep (worker/sweep.py)
+    queues it again and another worker runs it (second attempt).
     The other workers are warm (kernels compiled) before the kill, so the time measured is the
     redelivery and the run, not a fresh worker's compilation."""
     host = __import__("socket").gethostname()

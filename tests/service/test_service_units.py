@@ -402,6 +402,10 @@ def test_sweep_sends_a_lost_aggregate(tmp_path):
     assert sweep(store, sent, set(), Settings(job_store=tmp_path))["aggregate"] == [eid]
     assert sent.aggregates == [eid] and store.read_ensemble(eid)["aggregate_task"] == "agg-" + eid
     assert sweep(store, sent, set(), Settings(job_store=tmp_path))["aggregate"] == []  # within the grace now
+    rec = store.read_ensemble(eid)
+    rec["updated"] = old
+    write_json_atomic(store.ensemble_dir(eid) / "ensemble.json", rec)
+    assert sweep(store, sent, {"agg-" + eid}, Settings(job_store=tmp_path))["aggregate"] == []  # queued
 
 
 def test_a_second_delivery_leaves_a_live_attempt_alone(tmp_path):
