@@ -29,7 +29,10 @@ from engine.scene import Scene, build_scene
 from engine.select import choose_phases, choose_pore_pressure
 from engine.solver import STOP_REASONS, Cancelled, Numerics, Particles, Physics, simulate
 
-__all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario"]
+__all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario",
+           "raster_header"]
+
+raster_header = io.raster_header  # a raster's size, bands and blocks from its header (limits before reading)
 
 PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
             "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]

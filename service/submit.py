@@ -169,9 +169,9 @@ MAX_BANDS = 64
 
 def check_header(settings: Settings, path: Path, part: str) -> dict:
     """Refuse a raster by its header (cells, bands, block size) before a pixel is read."""
-    from engine import io
+    from engine import api
 
-    head = _engine(io.raster_header, path, part)
+    head = _engine(api.raster_header, path, part)
     if head["cells"] > settings.max_cells:
         raise LimitExceeded(f"the raster declares {head['width']} x {head['height']} = {head['cells']} cells, above "
                             f"the limit RUNOUT_MAX_CELLS = {settings.max_cells}", field=part, status=413)
