@@ -137,14 +137,15 @@ class PrivateRedis:
 def test_redis_restart_loses_no_job(service_env, tmp_path_factory):
     """Restart Redis (empty: no persistence) while 2 jobs run and 4 wait: all 6 end successful,
     each run once (one attempt), the 4 waiting re-queued from the store; schedules stay listed
-    and answer while Redis is down; a submission while it is down is a 503 that leaves nothing."""
+    and answer while Redis is down; a submission while it is down is a 503 that leaves nothing;
+    beat, running through the restart, fires a schedule afterwards."""
     logs = tmp_path_factory.mktemp("restart-logs")
     store = tmp_path_factory.mktemp("restart-store")
     rds = PrivateRedis(logs)
     rds.start()
     env = dict(service_env, RUNOUT_REDIS_URL=rds.url, RUNOUT_JOB_STORE=str(store))
     workers = Workers(env, logs)
-    api_proc = None
+    api_proc = beat = None
     try:
         workers.start("r1", wait=False)
         workers.start("r2", wait=False)
@@ -153,6 +154,8 @@ def test_redis_restart_loses_no_job(service_env, tmp_path_factory):
         workers.wait_warm("r1")
         workers.wait_warm("r2")
         url, api_proc = start_api(env, logs)
+        beat = Proc("beat", [sys.executable, "-m", "celery", "-A", "worker.app", "beat", "--loglevel", "info",
+                             "--schedule", str(logs / "beat-schedule")], env, logs)
         d = tmp_path_factory.mktemp("restart-inputs")
         files = {"dtm": R.write_dtm(d / "dtm.tif", slope_deg=10.0, nx=150), "release": R.write_release(d / "r.tif")}
         with httpx.Client(base_url=url, headers={"X-API-Key": KEYS["north"]}, timeout=30) as c:
@@ -205,7 +208,21 @@ def test_redis_restart_loses_no_job(service_env, tmp_path_factory):
             assert {s["id"] for s in c.get("/v1/schedules").json()["schedules"]} == set(sched)
             ready = c.get("/readyz").json()
             assert ready["ready"] and ready["workers"] == 2, ready
+            # beat lived through the restart: a schedule made now fires
+            assert beat.alive(), beat.tail()
+            r = c.post("/v1/schedules", json={"cron": "* * * * * */2", "name": "after the restart",
+                                              "ensemble": {"base_job": base, "sweeps": {"model.rheology.xi": [700.0]}}})
+            assert r.status_code == 201, r.text
+            sid = r.json()["id"]
+            t0 = time.time()
+            while not (s := c.get(f"/v1/schedules/{sid}").json()).get("last_ensemble") and time.time() - t0 < 60:
+                time.sleep(0.3)
+            c.delete(f"/v1/schedules/{sid}")
+            assert s.get("last_ensemble"), (s, beat.tail())
+            assert wait(c, s["last_ensemble"], path="/v1/ensembles/", timeout=120)["status"] == "successful"
     finally:
+        if beat is not None:
+            beat.stop()
         if api_proc is not None:
             api_proc.stop()
         workers.stop_all()
