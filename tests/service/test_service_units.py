@@ -459,3 +459,21 @@ def test_crs_text_forms():
                 'PROJCS["x",EXTENSION["PROJ4","+proj=longlat +nadgrids=/etc/passwd"]]', "file:///etc/x", 12):
         with pytest.raises(ValueError):
             classify(bad)
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"release": {"box": {"x": [0.0, 5.0], "thickness": float("inf")}}}, "release.box.thickness"),
+    ({"scenario": {"end_time": float("nan")}}, "scenario.end_time"),
+    ({"terrain": {"kind": "plane", "crs": "http://127.0.0.1:9/crs"}}, "terrain.crs"),
+    ({"terrain": {"kind": "plane", "crs": "/etc/hostname"}}, "terrain.crs"),
+])
+def test_scenario_refuses_non_finite_numbers_and_crs_paths(change, field):
+    from engine.config import load_scenario
+
+    raw = {"scenario": {"end_time": 3.0}, "terrain": {"kind": "plane"},
+           "release": {"box": {"x": [0.0, 5.0], "thickness": 1.0}}}
+    for k, v in change.items():
+        raw[k] = {**raw[k], **v}
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(raw)
+    assert e.value.field == field
