@@ -30,7 +30,10 @@ from engine.scene import Scene, build_scene
 from engine.select import choose_phases, choose_pore_pressure
 from engine.solver import STOP_REASONS, Cancelled, Numerics, Particles, Physics, simulate
 
-__all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario"]
+__all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical_json", "simulate_scenario",
+           "raster_header"]
+
+raster_header = io.raster_header  # a raster's size, bands and blocks from its header (limits before reading)
 
 PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
             "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
@@ -38,9 +41,11 @@ PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif
 OBSERVED_PRODUCTS = ["scores.json"]
 
 
-def inspect(scn: Scenario, base_dir: Path | str | None = None) -> dict:
-    """Validate the scenario's rasters and geometry without running; counts for limits."""
-    scene = build_scene(scn, base_dir)
+def inspect(scn: Scenario, base_dir: Path | str | None = None,
+            particle_limit: tuple[int, str] | None = None) -> dict:
+    """Validate the scenario's rasters and geometry without running; counts for limits.
+    ``particle_limit`` = (count, name): refused before the particles are made (``build_scene``)."""
+    scene = build_scene(scn, base_dir, particle_limit=particle_limit)
     model = _model_choice(scn, scene)
     saturated, stress = basal_stress(scn, model["phases"])
     return {"n_particles": int(scene.n), "n_cells": int(scene.terrain.z.size), "crs": scene.terrain.crs,

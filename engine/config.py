@@ -30,7 +30,8 @@ from engine.law_params import (
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    # inf and NaN are refused in every number of the schema (a +inf thickness failed the run at t = 0)
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------- [scenario]
@@ -65,6 +66,14 @@ class TerrainSection(_Strict):
     crs: str | None = Field(None, description="CRS ('EPSG:<code>', WKT or PROJJSON) written to the outputs of a generated terrain (its x, y are taken as that CRS's coordinates; default EPSG:32633); given with a dtm, the CRS assigned to a DTM that has none (refused, naming both, where the DTM has another).")
     channel_depth: float = Field(5.0, ge=0.0, description="channel: depth of the V/U channel cut (m).")
     channel_width: float = Field(20.0, gt=0.0, description="channel: width of the channel (m).")
+
+    @field_validator("crs")
+    @classmethod
+    def _crs_text(cls, v):
+        from engine.crs_text import classify
+
+        classify(v)  # EPSG / OGC:CRS84 / WKT / PROJJSON only: never a path or URL (engine/crs_text.py)
+        return v
 
     @model_validator(mode="after")
     def _one(self):

@@ -25,8 +25,6 @@ from engine.terrain import Terrain
 VECTOR_SUFFIXES = {".shp", ".gpkg", ".geojson", ".json", ".fgb", ".zip", ".gml", ".kml", ".sqlite"}
 POLYGONS = ("Polygon", "MultiPolygon")
 LINES = ("LineString", "MultiLineString")
-_WKT = re.compile(r"^\s*(PROJCS|GEOGCS|COMPD_CS|GEOCCS|VERT_CS|LOCAL_CS|PROJCRS|GEOGCRS|GEODCRS|"
-                  r"COMPOUNDCRS|BOUNDCRS|ENGCRS|VERTCRS|PROJECTEDCRS|GEODETICCRS)\s*\[", re.I)
 
 
 def is_vector(path: Path | str) -> bool:
@@ -35,17 +33,19 @@ def is_vector(path: Path | str) -> bool:
 
 
 def parse_crs(text: str, field: str):
-    """A CRS from ``EPSG:n``, WKT or PROJJSON text (no file names, no URLs)."""
-    from rasterio.crs import CRS
-    from rasterio.errors import CRSError
+    """A CRS from scenario text: only the forms of ``engine.crs_text`` (EPSG and authority codes,
+    OGC:CRS84, inline WKT or PROJJSON; never a file name or URL), each through its own parser."""
+    from engine.crs_text import HELP, classify
+    from engine.io import user_crs
 
-    s = (text or "").strip()
-    if not (re.fullmatch(r"(?i)epsg:\d{3,6}", s) or _WKT.match(s) or s.startswith("{")):
-        raise ScenarioError(f"{text!r} is not a CRS: give 'EPSG:<code>', WKT or PROJJSON", field=field)
     try:
-        return CRS.from_user_input(s)
-    except CRSError as e:
-        raise ScenarioError(f"{text!r} is not a valid CRS ({e})", field=field) from None
+        classify(text)
+    except ValueError:
+        raise ScenarioError(f"{text!r} is not a CRS: {HELP}", field=field) from None
+    try:
+        return user_crs(text, field)
+    except InputRasterError as e:
+        raise ScenarioError(f"{text!r} is not a valid CRS ({e.message})", field=field) from None
 
 
 def _name(crs) -> str:

@@ -23,6 +23,9 @@ def _open(path: Path, field: str):
     import rasterio
     from rasterio.errors import RasterioIOError
 
+    text = str(path)
+    if text.startswith("/vsi") or "://" in text:  # only plain files: no GDAL virtual file system
+        raise InputRasterError("not a plain file path", field=field)
     if not Path(path).is_file():
         raise InputRasterError(f"file not found: {path}", field=field)
     try:
@@ -31,6 +34,42 @@ def _open(path: Path, field: str):
             return rasterio.open(path)
     except RasterioIOError as e:
         raise InputRasterError(f"not a readable raster ({e})", field=field) from None
+
+
+def raster_header(path: Path, field: str) -> dict:
+    """Size, bands, data types and block shape of a raster from its header alone (no pixel is
+    read), so that limits are checked before any read allocates (``service/submit.py``)."""
+    with _open(path, field) as ds:
+        blocks = ds.block_shapes or [(ds.height, ds.width)]
+        return {"width": int(ds.width), "height": int(ds.height), "cells": int(ds.width) * int(ds.height),
+                "count": int(ds.count), "dtypes": list(ds.dtypes),
+                "block_cells": max(int(h) * int(w) for h, w in blocks)}
+
+
+def user_crs(value, field: str):
+    """A CRS from user data (a GeoJSON ``crs`` member): only the forms of ``engine.crs_text``,
+    each through its own parser, never GDAL's generic user-input one (which opens paths and URLs)."""
+    from rasterio.crs import CRS
+    from rasterio.errors import CRSError
+
+    from engine.crs_text import classify
+
+    try:
+        kind, v = classify(value)
+    except ValueError as e:
+        raise InputRasterError(str(e), field=field) from None
+    try:
+        if kind == "epsg":
+            return CRS.from_epsg(v)
+        if kind == "crs84":
+            return CRS.from_epsg(4326)  # lon, lat order as GeoJSON (rasterio keeps x = lon)
+        if kind == "auth":
+            return CRS.from_authority(*v)
+        if kind == "wkt":
+            return CRS.from_wkt(v)
+        return CRS.from_dict(v)
+    except CRSError as e:
+        raise InputRasterError(f"not a valid CRS ({e})", field=field) from None
 
 
 def read_dtm(path: Path, field: str = "terrain.dtm", crs: str | None = None) -> Terrain:
@@ -113,10 +152,12 @@ def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "biline
             raise InputRasterError(f"cannot read the raster's pixels ({e})", field=field) from None
         src_tr = ds.transform
     src_f = src.filled(np.nan)
+    if np.isinf(src_f).any():
+        raise InputRasterError("the raster holds infinite values", field=field)
     ny, nx = ter.z.shape
     dst = np.full((ny, nx), np.nan)
     reproject(src_f, dst, src_transform=src_tr, src_crs=src_crs, dst_transform=transform_of(ter),
-              dst_crs=CRS.from_user_input(ter.crs), resampling=getattr(Resampling, resampling),
+              dst_crs=user_crs(ter.crs, "terrain.crs"), resampling=getattr(Resampling, resampling),
               src_nodata=np.nan, dst_nodata=np.nan)
     dst = np.nan_to_num(dst, nan=0.0)
     return dst[::-1].copy()
@@ -131,7 +172,8 @@ def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NO
     arr = np.where(np.isfinite(grid), grid, nodata)[::-1].astype(np.float32)
     ny, nx = arr.shape
     profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float32",
-                   crs=ter.crs, transform=transform_of(ter), nodata=nodata)
+                   crs=user_crs(ter.crs, "terrain.crs") if ter.crs else None, transform=transform_of(ter),
+                   nodata=nodata)
     with MemoryFile() as mem:
         with mem.open(**profile) as ds:
             ds.write(arr, 1)

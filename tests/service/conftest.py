@@ -1,6 +1,7 @@
 """Fixtures of the service tests: a real Redis, real Celery worker processes, a real uvicorn.
 
-Everything runs against Redis DB 15 (flushed at the start) and a temporary job store.
+Everything runs against Redis DB 15 (or RUNOUT_TEST_REDIS_DB; flushed at the start) and a temporary job
+store; tests/service/test_reliability.py starts its own Redis server for the restart test.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from svc_procs import ROOT, Proc, Workers
 # DB 15 unless RUNOUT_TEST_REDIS_DB names another (two checkouts testing at once on one Redis)
 REDIS_URL = f"redis://127.0.0.1:6379/{int(os.environ.get('RUNOUT_TEST_REDIS_DB', '15'))}"
 KEYS = {"north": "key-north-0123", "south": "key-south-4567"}
-VISIBILITY_S = 15
+MAX_RUN_S = 300
 
 
 def _redis_ping() -> bool:
@@ -62,8 +63,15 @@ def service_env(redis_server, store_dir) -> dict[str, str]:
         "RUNOUT_REDIS_URL": redis_server,
         "RUNOUT_JOB_STORE": str(store_dir),
         "RUNOUT_API_KEYS": ",".join(f"{o}={k}" for o, k in KEYS.items()),
-        "RUNOUT_VISIBILITY_TIMEOUT_S": str(VISIBILITY_S),
+        "RUNOUT_MAX_RUN_S": str(MAX_RUN_S),  # visibility timeout: its default, MAX_RUN_S + 600 s
         "RUNOUT_RESTORE_INTERVAL_S": "1",
+        # a lost worker's job is re-queued by the sweep within seconds (heartbeat stale after 4 s)
+        "RUNOUT_HEARTBEAT_S": "1",
+        "RUNOUT_STALE_AFTER_S": "4",
+        "RUNOUT_SWEEP_S": "1",
+        "RUNOUT_REQUEUE_GRACE_S": "3",
+        "RUNOUT_MIN_SCHEDULE_INTERVAL_S": "1",
+        "RUNOUT_RATE_LIMIT": "0",
         "RUNOUT_BEAT_TICK_S": "1",
         "RUNOUT_MAX_END_TIME_S": "600",
         "RUNOUT_MAX_PARTICLES": "5000",
@@ -89,15 +97,14 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="session")
-def server(service_env, workers, tmp_path_factory):
-    """A real uvicorn serving ``create_app`` from the environment."""
+def start_api(env: dict, log_dir: Path) -> tuple[str, Proc]:
+    """A real uvicorn serving ``create_app`` from ``env``; (base URL, process)."""
     port = _free_port()
     args = [sys.executable, "-m", "uvicorn", "--factory", "service.app:app_from_env", "--host", "127.0.0.1",
             "--port", str(port), "--log-level", "warning"]
-    p = Proc("uvicorn", args, service_env, tmp_path_factory.mktemp("apilogs"))
+    p = Proc("uvicorn", args, env, log_dir)
     url = f"http://127.0.0.1:{port}"
-    for _ in range(200):
+    for _ in range(300):
         if not p.alive():
             raise RuntimeError(f"uvicorn died:\n{p.tail()}")
         try:
@@ -105,8 +112,19 @@ def server(service_env, workers, tmp_path_factory):
                 break
         except httpx.HTTPError:
             time.sleep(0.1)
-    yield url
+    return url, p
+
+
+@pytest.fixture(scope="session")
+def server_proc(service_env, workers, tmp_path_factory):
+    url, p = start_api(service_env, tmp_path_factory.mktemp("apilogs"))
+    yield url, p
     p.stop()
+
+
+@pytest.fixture(scope="session")
+def server(server_proc):
+    return server_proc[0]
 
 
 @pytest.fixture(scope="session")

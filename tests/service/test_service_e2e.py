@@ -178,7 +178,7 @@ def test_job_end_to_end(api, files, store_dir, tmp_path, capsys):
     (scenario(scenario__end_time=-1.0), "scenario.end_time", 422),
     (scenario(model__rheology__law="no-such-law"), "model.rheology", 422),
     (scenario(scenario__end_time=5000.0), "scenario.end_time", 422),
-    (scenario(numerics__particles=20000), "numerics", 422),
+    (scenario(numerics__particles=20000), "numerics.particles", 422),
     ("{not json", "scenario", 422),
     (scenario(terrain__dtm="/etc/passwd"), "terrain.dtm", 422),
 ])
@@ -264,7 +264,8 @@ def test_cancel(api, files, store_dir):
 
 
 def test_killed_worker_job_finishes_on_another(api, files, workers):
-    """SIGKILL the worker running a job; after the visibility timeout another worker runs it.
+    """SIGKILL the worker running a job; once its heartbeat is stale the sweep (worker/sweep.py)
+    queues it again and another worker runs it (second attempt).
     The other workers are warm (kernels compiled) before the kill, so the time measured is the
     redelivery and the run, not a fresh worker's compilation."""
     host = __import__("socket").gethostname()
