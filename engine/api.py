@@ -56,7 +56,7 @@ def inspect(scn: Scenario, base_dir: Path | str | None = None,
 
 def basal_stress(scn: Scenario, phases: int = 1) -> tuple[bool, str]:
     """(saturated, the normal stress the basal laws act on): a saturated mixture's grain
-    contacts carry the buoyant weight rho' = rho - rho_w (thesis eq. 2.101), so a given mu
+    contacts carry the buoyant weight rho' = rho - rho_w (thesis eq. 2.81, 2.101), so a given mu
     means about half the friction it means on the total stress (RAMMS, AvaFrame); a dry
     material (``solid_fraction = 1`` or ``material.saturated = false``) carries the total."""
     mat, r = scn.material, scn.release

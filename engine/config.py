@@ -1,4 +1,4 @@
-"""The scenario schema (ARCHITECTURE.md), as pydantic models.
+"""The scenario schema, as pydantic models (``runout schema`` prints it as JSON Schema).
 
 The CLI, the REST API and the tests all speak it. Keys may be added, never renamed.
 Units are SI, angles in degrees. Every field documents symbol, units, default, range.
@@ -395,7 +395,7 @@ def canonical_json(scn: Scenario) -> str:
 
 
 def c_v_of(scn: Scenario, K_default: float | None) -> float:
-    """Consolidation coefficient c_v = K E_m / (rho_w g), E_m = k_v / alpha (MODEL.md section 5)."""
+    """Consolidation coefficient c_v = K E_m / (rho_w g), E_m = k_v / alpha (docs/model.md section 6)."""
     pp = scn.model.pore_pressure
     if pp.c_v is not None:
         return pp.c_v

@@ -1,4 +1,4 @@
-"""Finite-difference pore-pressure columns of the SPH-FD model (thesis eq. 4.53; MODEL.md 5).
+"""Finite-difference pore-pressure columns of the SPH-FD model (thesis eq. 4.53; docs/model.md section 6.2).
 
 Every SPH node ``i`` carries a vertical 1D grid of ``nz`` points on the normalized depth
 ``zeta = x3 / h`` in [0, 1]: ``k = 0`` is the base (zeta = 0), ``k = nz - 1`` the free
@@ -263,7 +263,7 @@ def fd_step(
 def basal_excess(p, out):
     """Basal excess pore pressure ``Delta p_w^b = p[:, 0]`` (Pa) into ``out`` (N,).
 
-    This is the value fed to the basal friction laws (``p_b``, MODEL.md section 3).
+    This is the value fed to the basal friction laws (``p_b``, docs/model.md section 4).
     """
     for i in prange(p.shape[0]):
         out[i] = p[i, 0]

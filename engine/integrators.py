@@ -19,7 +19,8 @@ Time step (``numerics.time_step``), with ``h`` the smoothing length, ``c = sqrt(
 wave speed of the mixture depth, ``s`` the node's speed, ``w`` its largest relative speed
 to a neighbour and ``a`` its acceleration, times the CFL number:
 
-* ``thesis`` (eq. 4.76): ``min(h / (s + c), h / (2 w), sqrt(h / |a|))``;
+* ``thesis`` (eq. 4.76, with the force condition ``sqrt(h / |a|)`` added, which eq. 4.76
+  does not have): ``min(h / (s + c), h / (2 w), sqrt(h / |a|))``;
 * ``lagrangian``: ``min(h / (c + w), sqrt(h / |a|))``. The nodes move with the flow, so
   the advective speed ``s`` carries no stability limit (information crosses a node's
   support at the wave speed relative to its neighbours, ``c + w``); at 21 m/s over a wave

@@ -12,8 +12,9 @@ Every drag law shares one signature::
 
 The interaction force per unit volume is ``R = C (v_w - v_s)``; per unit area it acts on the
 solid as ``+R h`` and on the fluid as ``-R h``, so the mixture momentum is unchanged. The drag
-is stiff at low permeability (V_T of 1e-4 m/s and below): integrate it with ``relax_pair``,
-which applies it exactly over a step. The laws and their parameter models are the table
+is stiff at low permeability (V_T of 1e-4 m/s and below): the time loop applies it pairwise
+and exactly over a step (``twophase.drag_*`` in ``substeps.Drag``); ``relax_pair`` is the
+closed form for one solid-fluid pair that the tests check that exchange against. The laws and their parameter models are the table
 ``engine.law_params.DRAG``; ``DRAG_LAWS`` binds each to its kernel and ``law_id`` selects the
 branch of the Numba dispatcher ``drag_coeff``.
 """
@@ -100,7 +101,7 @@ def drag_coeff(law_id, n, params):
 
 @njit(cache=True)
 def equivalent_K(n, V_T, m, rho_s, rho_w):
-    """Hydraulic conductivity (m/s) for which Darcy equals Anderson-Jackson (MODEL.md section 5):
+    """Hydraulic conductivity (m/s) for which Darcy equals Anderson-Jackson (docs/model.md section 5):
     ``K = n^(m+1) V_T rho_w / ((1-n)(rho_s - rho_w))``."""
     _check_porosity(n)
     if not V_T > 0.0:

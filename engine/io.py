@@ -136,7 +136,6 @@ def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "biline
                  crs: str | None = None, crs_key: str | None = None) -> np.ndarray:
     """A raster (any format GDAL reads, any CRS and grid) reprojected onto the terrain grid,
     south-up; nodata -> 0. ``crs`` (the scenario's ``crs_key``) is assigned where it has none."""
-    from rasterio.crs import CRS
     from rasterio.warp import Resampling, reproject
 
     from engine.gis import crs_of_raster

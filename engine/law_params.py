@@ -186,7 +186,7 @@ class FrictionalViscousParams(FrictionalParams):
 class ManningParams(LawParams):
     """Chezy-Manning turbulent channel friction ``tau_B = rho g n^2 vbar^2 / h^(1/3)`` (eq. 2.104;
     the thesis prints ``rho g n^2 |v| v / h^(7/3)``, which is not a stress; this is the form of
-    MODEL.md, which gives Manning's ``vbar = h^(2/3) sqrt(sin(theta)) / n`` on a steady slope)."""
+    docs/model.md section 4, which gives Manning's ``vbar = h^(2/3) sqrt(sin(theta)) / n`` on a steady slope)."""
 
     law: Literal["manning"] = "manning"
     n: float = Field(

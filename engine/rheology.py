@@ -281,7 +281,8 @@ def basal_tau(law_id, h, speed, p_b, cos_theta, params):
 
 @njit(cache=True)
 def yield_stress(law_id, h, p_b, cos_theta, params):
-    """Stress the law holds at zero speed (Pa): the static friction the solver uses to keep a
-    node at rest. 0 for the laws with ``holds_at_rest`` false; for the economized Bingham law it
+    """Stress the law holds at zero speed (Pa): what the friction the solver applies
+    (``basal_tau`` at the node's speed, never reversing it within a step) amounts to once a
+    node has stopped; the law contract test checks it. 0 for the laws with ``holds_at_rest`` false; for the economized Bingham law it
     is ``tau_y / 0.9509`` (the quadratic's root at a = 0), so that starting and stopping agree."""
     return basal_tau(law_id, h, 0.0, p_b, cos_theta, params)

@@ -1,11 +1,11 @@
-"""Two phases: solid and fluid SPH node sets (thesis 3.4-3.5, 4.5; MODEL.md section 4).
+"""Two phases: solid and fluid SPH node sets (thesis 3.4-3.5, 4.5; docs/model.md section 3).
 
 Both node sets live in one particle array with ``phase`` 0 (solid) or 1 (fluid). At a node
 of one phase the other phase's depth, velocity and (for fluid nodes) basal excess pore
 pressure are interpolated from the other phase's nodes (soil-soil and soil-water
 interactions, Figure 4-3); then ``h = h_s + h_w`` and ``n = h_w / h``.
 
-Pressure per unit density of phase a (MODEL.md section 4, pressure convention ``g > 0``)::
+Pressure per unit density of phase a (docs/model.md section 3, pressure convention ``g > 0``)::
 
     P_s = 1/2 g_p h h_s - dp_w h n / rho_s        P_w = 1/2 g_p h h_w + dp_w h n / rho_w
 

@@ -1,4 +1,4 @@
-"""Every scenario in scenarios/ validates and runs end to end (HOUSE_STYLE 9): through
+"""Every scenario in scenarios/ validates and runs end to end: through
 ``engine.api.run`` into a temporary folder, outputs written, at a small node count
 (``numerics.particles = 300``) and for 3 s of flow (or its own end time when shorter).
 

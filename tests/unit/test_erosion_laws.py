@@ -1,4 +1,4 @@
-"""Entrainment rates (engine.erosion_laws; MODEL.md section 6, eq. 2.116-2.120)."""
+"""Entrainment rates (engine.erosion_laws; docs/model.md section 7, eq. 2.116-2.120)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Dependencies point one way (HOUSE_STYLE 6): rasterio and xarray only in engine/io.py
+"""Dependencies point one way: rasterio and xarray only in engine/io.py
 (rasters) and engine/gis.py (vector files and CRSs);
 the engine never imports the service or the worker; the service never imports the numerics
 (engine.solver, numba) nor the worker's Celery tasks module directly at import time."""

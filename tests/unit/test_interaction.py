@@ -1,4 +1,4 @@
-"""Drag between phases (engine.interaction; MODEL.md section 4, eq. 3.170-3.176)."""
+"""Drag between phases (engine.interaction; docs/model.md section 5, eq. 3.170-3.176)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""One contract over every basal law in ``engine.rheology.LAWS`` (HOUSE_STYLE 2, 8, 11).
+"""One contract over every basal law in ``engine.rheology.LAWS``.
 
 Each law: zero stress at rest unless it ``holds_at_rest``; never negative; never accelerates
 (non-decreasing in speed); finite down to h = 1e-3 m and at speed 0; and its steady uniform

@@ -1,4 +1,4 @@
-"""Quarter-cosine pore-pressure decay of a static layer (MODEL.md section 5; thesis eq. 4.55-4.64).
+"""Quarter-cosine pore-pressure decay of a static layer (docs/model.md section 6.1; thesis eq. 4.55-4.64).
 
 A 1D layer exactly spanning a horizontal bed of length L = 20 m with end walls (so it cannot
 spread), h = 1 m normal, solid fraction 0.6 (saturated: rho' = rho - rho_w), liquefied at the

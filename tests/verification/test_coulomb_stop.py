@@ -1,5 +1,5 @@
 """Coulomb (frictional) masses: stopping, conservation, the energy bound, and holding at rest
-(MODEL.md sections 2-3: friction never reverses a node within a step, which is how deposits
+(docs/model.md sections 2 and 9: friction never reverses a node within a step, which is how deposits
 form; thesis eq. 2.101-2.102).
 
 Units SI. Every test states what it compares with and the tolerance.

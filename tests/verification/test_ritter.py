@@ -1,4 +1,4 @@
-"""Ritter's dry-bed dam break, frictionless, 1D (MODEL.md sections 2 and 7).
+"""Ritter's dry-bed dam break, frictionless, 1D (docs/model.md sections 2 and 8-9).
 
 Set-up: a reservoir of depth h0 = 1 m on x in [0, x0 = 10] m behind a dam at x0, a
 horizontal bed of 30 m with end walls, frictionless (``frictional`` with mu = 1e-9), no

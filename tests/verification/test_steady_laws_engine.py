@@ -1,5 +1,5 @@
 """Steady uniform flow of every basal law with a steady speed on an infinite slope, by a full
-engine run (MODEL.md section 3; thesis chapter 2).
+engine run (docs/model.md section 4; thesis chapter 2).
 
 A 1D long block (normal depth h, solid fraction 1 so rho = rho_s, no pore pressure, no
 curvature) on a plane of slope theta, from rest. In the middle of the block, away from the

@@ -1,4 +1,4 @@
-"""Verification of the two-phase model (MODEL.md section 4; engine/twophase.py).
+"""Verification of the two-phase model (docs/model.md section 3; engine/twophase.py).
 
 * the pairwise shared-inertia exponential drag exchange conserves momentum to round-off;
 * for uniform fields it relaxes the relative velocity at the closed-form rate

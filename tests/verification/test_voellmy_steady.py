@@ -1,4 +1,4 @@
-"""Steady uniform Voellmy flow on an inclined plane (MODEL.md sections 2-3; thesis eq. 2.99).
+"""Steady uniform Voellmy flow on an inclined plane (docs/model.md sections 2 and 4; thesis eq. 2.99).
 
 A 1D profile of a wide 30 deg plane: a 300 m long block, h = 1 m normal to the bed,
 ``voellmy`` with mu = 0.2, xi = 500 m/s2, solid fraction 1, no pore pressure, no curvature.
