@@ -104,7 +104,7 @@ def read_vector(path: Path, ter: Terrain, field: str, kinds: tuple[str, ...] = P
     if not p.is_file():
         raise InputRasterError(f"file not found: {p}", field=field)
     if p.suffix.lower() in (".geojson", ".json"):
-        _check_geojson_crs(p, field)
+        _check_geojson_crs(p, f"{key}.crs")
     try:
         layers = [str(n) for n, _ in pyogrio.list_layers(p)]
     except (DataSourceError, DataLayerError, OSError) as e:
@@ -172,11 +172,8 @@ def read_vector(path: Path, ter: Terrain, field: str, kinds: tuple[str, ...] = P
     return Vector(out, props, fields, _name(src), warnings)
 
 
-_CRS_NAME = re.compile(r"(?i)^(epsg:\d{3,6}|urn:ogc:def:crs:epsg:[\d.]*:\d{3,6}|urn:ogc:def:crs:ogc:1\.3:crs84)$")
-
-
 def _check_geojson_crs(p: Path, field: str) -> None:
-    """A legacy GeoJSON ``crs`` member may only name a CRS (``EPSG:n``, an EPSG or CRS84 URN):
+    """A legacy GeoJSON ``crs`` member may only name a CRS in a form of ``engine.crs_text``:
     GDAL would follow a ``link`` to a file or URL."""
     import json
 
@@ -187,10 +184,16 @@ def _check_geojson_crs(p: Path, field: str) -> None:
     c = gj.get("crs") if isinstance(gj, dict) else None
     if c is None:
         return
+    from engine.crs_text import HELP, classify
+
     name = (c.get("properties") or {}).get("name") if isinstance(c, dict) else None
-    if not (isinstance(c, dict) and c.get("type") == "name" and isinstance(name, str) and _CRS_NAME.match(name)):
+    if not (isinstance(c, dict) and c.get("type") == "name" and isinstance(name, str)):
         raise InputRasterError("the GeoJSON's crs member must be {\"type\": \"name\", \"properties\": "
-                               "{\"name\": \"EPSG:<code>\"}} (links and other forms are refused)", field=field)
+                               "{\"name\": ...}} (links and other forms are refused)", field=field)
+    try:
+        classify(name)
+    except ValueError:
+        raise InputRasterError(f"the GeoJSON's crs name is not a CRS: {HELP}", field=field) from None
 
 
 def _short(e: Exception) -> str:

@@ -128,7 +128,7 @@ def test_release_polygons_in_every_format(asc, fmt):
     ("thickness attribute missing", "release.thickness_field", ["'depth'", "thick"]),
     ("thickness attribute not positive", "release.thickness_field", ["-1", "> 0"]),
     ("no thickness at all", "release.thickness", ["release.thickness_field"]),
-    ("geojson crs link", "release.polygon", ["crs member"]),
+    ("geojson crs link", "release.crs", ["crs member"]),
     ("geojson in another projected crs", "release.polygon", ["EPSG:32633", "release.crs"]),
     ("not a vector file", "release.polygon", ["not a readable vector file"]),
 ])
