@@ -22,7 +22,7 @@ from engine.erosion_laws import erosion_rate
 
 
 @njit(cache=True)
-def _demand(x, hn, speed, grad, cos_t, area, active, solid, law_id, params, dt,
+def _demand(x, v, hn, speed, grad, cos_t, area, active, solid, law_id, params, dt,
             x0, y0, dx, dy, ny, nx, cell_of, dv, demand):
     """Per node the wanted volume dv[i] and per cell the summed demand (m3)."""
     for i in range(x.shape[0]):
@@ -34,9 +34,10 @@ def _demand(x, hn, speed, grad, cos_t, area, active, solid, law_id, params, dt,
         jy = int(math.floor((x[i, 1] - y0) / dy + 0.5)) if ny > 1 else 0
         if jx < 0 or jx >= nx or jy < 0 or jy >= ny:
             continue
-        # slope along the flow (positive downhill)
-        g2 = grad[i, 0] ** 2 + grad[i, 1] ** 2
-        tan_t = math.sqrt(g2)
+        # the bed's slope along the flow, tan = -grad Z . v / |v| (positive downhill, negative
+        # where the flow runs up an adverse slope, where the slope laws give no erosion)
+        vp = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2)
+        tan_t = -(grad[i, 0] * v[i, 0] + grad[i, 1] * v[i, 1]) / vp if vp > 0.0 else 0.0
         e = erosion_rate(law_id, hn[i], speed[i], tan_t, params)
         if e <= 0.0:
             continue
@@ -94,7 +95,7 @@ class Entrainment:
         dv = np.zeros(P.n)
         cell = np.full(P.n, -1, np.int64)
         demand = np.zeros(ny * nx)
-        _demand(P.x, e.hn, e.speed, e.grad, e.cos, area, P.active, solid, self.law_id, self.params, dt,
+        _demand(P.x, P.v, e.hn, e.speed, e.grad, e.cos, area, P.active, solid, self.law_id, self.params, dt,
                 ter.x0, ter.y0, ter.dx, ter.dy, ny, nx, cell, dv, demand)
         if not dv.any():
             return

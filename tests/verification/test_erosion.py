@@ -157,3 +157,27 @@ def test_two_phase_entrainment_conserves_volume():
     tol = 1e-9 * V0
     assert abs(Vs - Vs0 - 0.6 * E) <= tol
     assert abs(Vw - Vw0 - 0.4 * E) <= tol
+
+
+@pytest.mark.parametrize("law", [{"law": "blanc", "K": 0.01}, {"law": "egashira", "phi_deg": 35.0,
+                                                             "K": 0.1, "C_star": 0.6, "c": 0.3}])
+def test_slope_laws_take_the_slope_along_the_flow(law):
+    """The slope laws (Egashira eq. 2.118-2.119, Blanc eq. 2.120) take tan(theta) along the flow:
+    a node moving down a 30 deg bed erodes, the same node moving up it does not (an adverse
+    slope gives 0), and one moving across it sees a flat bed."""
+    from engine.erosion import _demand
+    from engine.erosion_laws import EROSION_LAWS
+    from engine.law_params import EROSION
+
+    p = EROSION.pack(EROSION.parse(law, "model.erosion"), 2650.0, 1000.0, G)
+    lid = EROSION_LAWS[law["law"]].law_id
+    tan30 = math.tan(math.radians(30.0))
+    rates = []
+    for v in ((5.0, 0.0), (-5.0, 0.0), (0.0, 5.0)):
+        dv, cell, demand = np.zeros(1), np.zeros(1, np.int64), np.zeros(4)
+        _demand(np.array([[1.0, 1.0]]), np.array([v]), np.array([1.0]), np.array([5.0]),
+                np.array([[-tan30, 0.0]]), np.array([math.cos(math.radians(30.0))]), np.array([1.0]),
+                np.array([True]), np.array([True]), lid, p, 0.1, 0.5, 0.5, 1.0, 1.0, 2, 2, cell, dv, demand)
+        rates.append(dv[0])
+    down, up, across = rates
+    assert down > 0.0 and up == 0.0 and across == 0.0
