@@ -76,6 +76,25 @@ def _model_choice(scn: Scenario, scene: Scene) -> dict:
     return {"phases": phases, "phases_reason": why_ph, "pore_pressure": pp, "pore_pressure_reason": why_pp}
 
 
+def drag_conductivity(scn: Scenario) -> float | None:
+    """The hydraulic conductivity K (m/s) the drag law implies at the release porosity, the
+    default of ``pore_pressure.K``: Darcy's own K (eq. 3.172), or for Anderson-Jackson the K at
+    which Darcy equals it (``interaction.equivalent_K``, eq. 3.174); None for other laws or
+    without a drag law or pore water."""
+    law = scn.model.interaction
+    n = 1.0 - scn.release.solid_fraction
+    if law is None or not 0.0 < n < 1.0:
+        return None
+    if law.law == "darcy":
+        return float(law.K)
+    if law.law == "anderson_jackson":
+        from engine.interaction import equivalent_K
+
+        mat = scn.material
+        return float(equivalent_K(n, law.V_T, law.m, mat.rho_s, mat.rho_w))
+    return None
+
+
 def prepare(scn: Scenario, scene: Scene):
     """Physics, Numerics and Particles of a scenario (the solver's inputs)."""
     dim = scn.scenario.dimension
@@ -90,7 +109,7 @@ def prepare(scn: Scenario, scene: Scene):
     params = RHEOLOGY.pack(lp, rho, rho_b, mat.g)
     choice = _model_choice(scn, scene)
     pp = scn.model.pore_pressure
-    c_v = c_v_of(scn, None)
+    c_v = c_v_of(scn, drag_conductivity(scn))
     alpha = (1 + pp.nu) / (3 * (1 - pp.nu))
     E_m = pp.k_v / alpha if pp.k_v is not None else 0.0
     scheme = {"ftcs": 0, "theta": 1, "cn": 1, "auto": 2}[pp.scheme]

@@ -165,7 +165,7 @@ class MaterialSection(_Strict):
 class PorePressureSection(_Strict):
     model: Literal["none", "cosine", "fd", "auto"] = Field("auto", description="none | cosine (eq. 4.63) | fd (eq. 4.53) | auto.")
     k_v: float | None = Field(None, gt=0.0, description="k_v: volumetric stiffness (Pa); E_m = k_v / alpha (eq. 2.9-2.10).")
-    K: float | None = Field(None, gt=0.0, description="K: hydraulic conductivity (m/s); default from the drag law (Anderson-Jackson V_T).")
+    K: float | None = Field(None, gt=0.0, description="K: hydraulic conductivity (m/s); default from the drag law: Darcy's K, or the K equivalent to Anderson-Jackson's V_T at the release porosity (eq. 3.174); none without a drag law (give K or c_v).")
     c_v: float | None = Field(None, ge=0.0, description="c_v: consolidation coefficient (m2/s) given directly.")
     nu: float = Field(0.5, ge=0.0, lt=1.0, description="Poisson ratio; alpha = (1+nu)/(3(1-nu)), 1 for nu = 0.5.")
     nz: int = Field(20, ge=3, le=400, description="FD points through the depth (SPH-FD), >= 3.")

@@ -353,3 +353,22 @@ def test_bad_two_phase_input(case):
         load_scenario(_with(_base(), **mods))
     assert ei.value.field is not None and key in ei.value.field, \
         f"field {ei.value.field!r} does not name {key!r} (message: {ei.value.message})"
+
+
+def test_pore_pressure_conductivity_defaults_to_the_drag_law():
+    """``pore_pressure.K`` left out: c_v = K E_m / (rho_w g) (eq. 3.196) with the K the drag law
+    implies, Anderson-Jackson's ``equivalent_K(n, V_T, m)`` (eq. 3.174) at the release porosity;
+    without a drag law and without K, c_v = 0 (no consolidation)."""
+    from engine.config import c_v_of
+    from engine.interaction import equivalent_K
+
+    raw = _layer(0.01)
+    raw["model"]["pore_pressure"] = {"model": "cosine", "k_v": 1.0e6}
+    scn = load_scenario(raw)
+    n = 1.0 - scn.release.solid_fraction
+    K = equivalent_K(n, scn.model.interaction.V_T, scn.model.interaction.m, RHO_S, RHO_W)
+    assert api.drag_conductivity(scn) == pytest.approx(K, rel=1e-12)
+    phys, _, _, _ = api.prepare(scn, api.build_scene(scn, None))
+    alpha = 1.0  # nu = 0.5
+    assert phys.c_v == pytest.approx(K * 1.0e6 / alpha / (RHO_W * 9.81), rel=1e-12) and phys.c_v > 0
+    assert c_v_of(scn, None) == 0.0
