@@ -13,7 +13,6 @@ Every error is an ``InputRasterError`` or ``ScenarioError`` naming the scenario 
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
