@@ -125,8 +125,10 @@ def cmd_score(args) -> int:
     return 0
 
 
-def cmd_calibrate(args) -> int:
-    """Members over the --vary ranges, each scored against the observed event; the best kept."""
+def cmd_calibrate(args, remote=None) -> int:
+    """Members over the --vary ranges, each scored against the observed event; the best kept.
+    ``remote(args, base_raw, path, out, n, t0)`` runs them on a service instead when
+    ``args.service`` is set (``runout/cli.py`` passes it: the engine does not import the service)."""
     import shutil
     import time
 
@@ -148,8 +150,11 @@ def cmd_calibrate(args) -> int:
     out.mkdir(parents=True)
     t0 = time.perf_counter()
     n = len(members)
-    if args.service:
-        return _calibrate_remote(args, base_raw, path, out, n, t0)
+    if getattr(args, "service", None):
+        if remote is None:
+            shutil.rmtree(out, ignore_errors=True)
+            return _err(RunoutError("runs on a service need the runout command", field="--service"))
+        return remote(args, base_raw, path, out, n, t0)
     if sys.stderr.isatty() and not args.quiet:
         from rich.progress import (
             BarColumn,
@@ -185,42 +190,6 @@ def cmd_calibrate(args) -> int:
     return 0 if best["member"] is not None else EXIT_INPUT
 
 
-def _calibrate_remote(args, base_raw: dict, path: Path, out: Path, n: int, t0: float) -> int:
-    """``runout calibrate --service URL``: the members on the service's workers (service/client.py)."""
-    import shutil
-    import time
-
-    from engine.calibrate import parse_vary
-
-    try:
-        from service.client import calibrate_remote
-    except ImportError:
-        return _err(RunoutError("the service package is not installed", field="--service"))
-
-    def line(done, failed, total):
-        if not args.quiet:
-            rate = 60.0 * done / max(time.perf_counter() - t0, 1e-9)
-            print(f"progress: calibration: {done} / {total} members done, {failed} failed, on {args.service}, "
-                  f"{rate:.3g} members/min", file=sys.stderr, flush=True)
-
-    try:
-        st = calibrate_remote(args.service, base_raw, path.parent, [parse_vary(v) for v in args.vary], args.samples,
-                              args.sampling, args.seed, args.score, out, line)
-    except RunoutError as e:
-        shutil.rmtree(out, ignore_errors=True)
-        return _err(e)
-    wall = time.perf_counter() - t0
-    best = json.loads((out / "calibration.json").read_text()) if (out / "calibration.json").is_file() else {}
-    from engine import calibrate
-
-    res = {"best_member": best.get("member"), "parameters": best.get("parameters"), "objective": args.score,
-           "scores": calibrate.flat_scores(best.get("scores") or {}), "members": n,
-           "failed": st.get("members_failed"), "service": args.service, "calibration": st["id"], "wall_s": wall,
-           "members_per_min": 60.0 * n / wall if wall > 0 else None, "out": str(out)}
-    print(json.dumps(res, indent=2))
-    return 0
-
-
 def cmd_warmup(args) -> int:
     """Compile the kernels (or load them from Numba's cache) and print the seconds taken."""
     import os
@@ -247,8 +216,14 @@ def calibrate_objectives():
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The engine's commands alone (``python -m engine.cli``); ``runout/cli.py`` adds the service's."""
     p = argparse.ArgumentParser(prog="runout", description="Debris-flow runout: two-phase SPH with FD pore pressure.")
-    sub = p.add_subparsers(dest="command", required=True)
+    add_subcommands(p.add_subparsers(dest="command", required=True))
+    return p
+
+
+def add_subcommands(sub) -> dict:
+    """Register the engine's subcommands on an argparse subparsers action; returns them by name."""
     r = sub.add_parser("run", help="run a scenario and write its outputs")
     r.add_argument("scenario")
     r.add_argument("--out", help="output folder (default out/<scenario name>)")
@@ -285,8 +260,6 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--sampling", choices=["lhs", "grid"], default="lhs", help="Latin hypercube (default) or grid")
     c.add_argument("--seed", type=int, default=0, help="seed of the Latin hypercube (default 0)")
     c.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
-    c.add_argument("--service", metavar="URL", help="run the members on the service's workers at URL "
-                   "(the API key from RUNOUT_API_KEY) instead of locally")
     c.add_argument("--score", choices=sorted(calibrate_objectives()), default="csi",
                    help="what the best member is best at: csi (max), d2pc (min), foc (|FoC - 1| min), runout "
                         "(|runout difference along the thalweg| min)")
@@ -297,13 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("warmup", help="compile the engine's kernels now (prints the seconds taken)")
     w.add_argument("--quiet", action="store_true", help="print only the total")
     w.set_defaults(func=cmd_warmup)
-    try:
-        from service.cli import add_subcommands
-    except ImportError:  # the service package is optional for the engine
-        add_subcommands = None
-    if add_subcommands is not None:
-        add_subcommands(sub)
-    return p
+    return {"run": r, "validate": v, "schema": sh, "score": sc, "calibrate": c, "warmup": w}
 
 
 def main(argv=None) -> int:

@@ -1,4 +1,4 @@
-"""``runout serve | worker | beat``: subcommands the lead's ``engine/cli.py`` registers.
+"""``runout serve | worker | beat``: the service's subcommands, registered by ``runout/cli.py``.
 
 ``add_subcommands(subparsers)`` adds them to an argparse subparsers object; each sets
 ``func`` to a callable taking the parsed args and returning an exit code. Standalone:

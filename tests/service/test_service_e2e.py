@@ -514,7 +514,7 @@ def test_runout_calibrate_on_the_service(server, files, workers, tmp_path, monke
     import shapely
     from pyogrio.raw import write
 
-    from engine.cli import main
+    from runout.cli import main
 
     d = tmp_path / "case"
     d.mkdir()

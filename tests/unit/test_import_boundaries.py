@@ -25,9 +25,17 @@ def test_engine_io_boundary():
         mods = _imports(f)
         if f.name not in ("io.py", "gis.py"):
             assert not any(m.split(".")[0] in ("rasterio", "xarray", "h5netcdf", "affine") for m in mods), f
-        if f.name == "cli.py":
-            continue  # the `runout` entry point registers the service's subcommands (lazily)
         assert not any(m.split(".")[0] in ("service", "worker", "fastapi", "celery") for m in mods), f
+
+
+def test_the_runout_command_sits_above_engine_and_service():
+    """``runout/cli.py`` composes the engine's commands and the service's; it is the only module
+    that imports both, and nothing imports it back."""
+    mods = _imports(ROOT / "runout" / "cli.py")
+    assert "engine.cli" in mods and "service.cli" in mods
+    for pkg in ("engine", "service", "worker"):
+        for f in (ROOT / pkg).glob("*.py"):
+            assert not any(m.split(".")[0] == "runout" for m in _imports(f)), f
 
 
 def test_service_does_not_import_numerics():

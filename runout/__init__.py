@@ -1,0 +1,1 @@
+"""The top of the project: the ``runout`` command (``runout/cli.py``)."""
