@@ -165,13 +165,20 @@ def read_to_grid(path: Path, ter: Terrain, field: str, resampling: str = "biline
 def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NODATA,
                   description: str = "") -> None:
     """A COG of ``grid`` (south-up, NaN = nodata) on the terrain's CRS and grid."""
+    crs = user_crs(ter.crs, "terrain.crs") if ter.crs else None
+    write_cog(path, grid[::-1], crs, transform_of(ter), nodata, description)
+
+
+def write_cog(path: Path, north_up: np.ndarray, crs, transform, nodata: float = NODATA,
+              description: str = "") -> None:
+    """The one raster writer of the project: a float32 Cloud Optimized GeoTIFF (DEFLATE, 256 px
+    tiles, averaged overviews) of a north-up array (NaN = nodata) with its CRS and transform."""
     from rasterio.io import MemoryFile
     from rasterio.shutil import copy as rio_copy
 
-    arr = np.where(np.isfinite(grid), grid, nodata)[::-1].astype(np.float32)
+    arr = np.where(np.isfinite(north_up), north_up, nodata).astype(np.float32)
     ny, nx = arr.shape
-    profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float32",
-                   crs=user_crs(ter.crs, "terrain.crs") if ter.crs else None, transform=transform_of(ter),
+    profile = dict(driver="GTiff", width=nx, height=ny, count=1, dtype="float32", crs=crs, transform=transform,
                    nodata=nodata)
     with MemoryFile() as mem:
         with mem.open(**profile) as ds:
@@ -181,6 +188,13 @@ def write_geotiff(path: Path, grid: np.ndarray, ter: Terrain, nodata: float = NO
         with mem.open() as src:
             rio_copy(src, str(path), driver="COG", compress="DEFLATE", blocksize=256,
                      overview_resampling="average")
+
+
+def read_band(path: Path, field: str = "raster") -> tuple[np.ndarray, object, object]:
+    """(band 1 north-up as float64 with nodata as NaN, CRS, transform) of a raster the project
+    wrote (an ensemble's member products)."""
+    with _open(path, field) as src:
+        return src.read(1, masked=True).astype(np.float64).filled(np.nan), src.crs, src.transform
 
 
 GRID_VARS = {

@@ -45,23 +45,23 @@ def product_names(spec: dict) -> list[str]:
 
 
 def _read_stack(store: JobStore, ids: list[str], name: str):
+    """The members' rasters ``name`` stacked (nodata as 0), and the grid (CRS, transform) of the first."""
     import numpy as np
-    import rasterio
 
-    arrays, profile = [], None
+    from engine.io import read_band
+
+    arrays, grid = [], None
     for mid in ids:
-        with rasterio.open(store.job_dir(mid) / "outputs" / name) as src:
-            a = src.read(1, masked=True).astype("float64").filled(0.0)
-            if profile is None:
-                profile = src.profile.copy()
+        a, crs, transform = read_band(store.job_dir(mid) / "outputs" / name, name)
+        if grid is None:
+            grid = (crs, transform)
         arrays.append(np.nan_to_num(a, nan=0.0))
-    return np.stack(arrays), profile
+    return np.stack(arrays), grid
 
 
 def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
     """Write the ensemble's products; idempotent (an existing ``outputs/`` is kept)."""
     import numpy as np
-    import rasterio
 
     ens = store.read_ensemble(ens_id)
     if ens is None:
@@ -83,14 +83,13 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
     out = work / "outputs"
     out.mkdir(parents=True)
     try:
-        depth, profile = _read_stack(store, ok, "max_depth.tif")
+        from engine.io import write_cog
+
+        depth, (crs, transform) = _read_stack(store, ok, "max_depth.tif")
         speed, _ = _read_stack(store, ok, "max_speed.tif")
-        prof = profile.copy()
-        prof.update(dtype="float32", count=1, nodata=-9999.0, compress="deflate")
 
         def write(name: str, arr) -> None:
-            with rasterio.open(out / name, "w", **prof) as dst:
-                dst.write(arr.astype("float32"), 1)
+            write_cog(out / name, arr, crs, transform)
 
         for t in spec["thresholds"]["depth"]:
             write(f"exceedance_depth_{_fmt(t)}m.tif", (depth > t).mean(axis=0))

@@ -46,6 +46,10 @@ def test_service_does_not_import_numerics():
 
 
 def test_worker_uses_the_engine_through_its_api():
+    """... and every raster goes through the engine's one COG writer (engine.io.write_cog):
+    neither the worker nor the service opens rasters with rasterio itself."""
+    for f in [*(ROOT / "worker").glob("*.py"), *(ROOT / "service").glob("*.py")]:
+        assert "rasterio" not in {m.split(".")[0] for m in _imports(f)}, f
     for f in (ROOT / "worker").glob("*.py"):
         mods = _imports(f)
         assert not any(m.startswith("engine.solver") or m.startswith("engine.sph") for m in mods), f
