@@ -292,7 +292,7 @@ def test_negligible_fluid_gives_one_phase_dry():
 # --------------------------------------------------------------------------- 5. auto
 def _auto_choice(d):
     scn = load_scenario(d)
-    return api._model_choice(scn, build_scene(scn, None))
+    return api.model_choice(scn, build_scene(scn, None))
 
 
 def test_auto_chooses_one_phase_for_stiff_drag():

@@ -1,0 +1,178 @@
+"""What a run writes: ``summary.json`` (with its warnings and volumes), ``scores.json`` where
+an observed event is given, and the products of ``PRODUCTS`` (the rasters through
+``engine.io.write_cog``, the time series, the quick look). ``engine/api.py`` is the entry point
+that calls it."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from engine import io
+from engine.assemble import basal_stress, prepare_integrator
+from engine.config import Scenario
+from engine.outputs import Recorder
+from engine.scene import Scene
+from engine.solver import STOP_REASONS
+
+PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
+            "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
+
+
+# written besides where the scenario has an [observed] event
+OBSERVED_PRODUCTS = ["scores.json"]
+
+
+def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) -> dict:
+    runout, fx = rec.runout()
+    P = res.particles
+    # every node from the start (two phases: solid, pore water and free water alike)
+    v0 = res.volume_initial if res.volume_initial > 0 else float(scene.M.sum())
+    vf = float(P.M[P.active].sum())
+    ero = getattr(rec, "erosion", None)
+    v_er = ero.volume_eroded if ero is not None else 0.0
+    err = (vf + res.volume_left_domain - v0 - v_er) / v0
+    front = [{"t": r["t"], "x": r["front_distance"], "speed": r["front_speed"]} for r in rec.rows]
+    out = {
+        "name": scn.scenario.name,
+        "runout_m": runout,
+        "front_x_max": float(np.nanmax([r["front_x"] for r in rec.rows])) if rec.rows else float("nan"),
+        "max_depth_m": float(rec.max_depth.max()),
+        "max_speed_ms": float(rec.max_speed.max()),
+        "volume_initial_m3": v0,
+        "volume_final_m3": vf,
+        "volume_left_domain_m3": res.volume_left_domain,
+        "volume_eroded_m3": v_er,
+        "volume_units": "m3" if scn.scenario.dimension == 2 else "m3 per m width",
+        "mass_balance_error": err,
+        "n_particles": int(P.n),
+        "n_steps": int(res.n_steps),
+        "n_rhs_evaluations": int(res.n_rhs),
+        "wall_s": res.wall_s,
+        "sim_time_s": res.t,
+        "stopped_at_s": res.stopped_at_s,
+        "stop_reason": res.stop_reason,
+        "stop_reason_text": STOP_REASONS[res.stop_reason],
+        "numerics": {"time_step": scn.numerics.time_step, "stop_rule": scn.numerics.stop_rule,
+                     "stop_ke_fraction": scn.numerics.stop_ke_fraction,
+                     "cfl": scn.numerics.resolved(scn.scenario.dimension)["cfl"],
+                     "neighbour_list_builds": int(res.n_neighbour_builds), "threads": int(res.threads)},
+        "runout_origin": list(map(float, scene.origin)),
+        "spacing_m": scene.spacing,
+        "model": {**choice, "rheology": scn.model.rheology.law, "integrator": prepare_integrator(scn),
+                  "dimension": scn.scenario.dimension},
+        "front": front,
+        "warnings": list(getattr(scene, "warnings", [])) + _run_warnings(res, v0),
+        "volume_left_by_edge": res.losses,
+        "basal_stress": basal_stress(scn, choice["phases"])[1],
+        "front_threshold_m": scn.report.front_threshold,
+    }
+    if P.phase is not None:
+        out["phases"] = {}
+        for name, ph in (("solid", 0), ("fluid", 1)):
+            ro, fxp = rec.runout(f"{name}_depth")
+            p0 = res.volume_initial_phase[ph]
+            pf = float(P.M[P.active & (P.phase == ph)].sum())
+            p_left = res.volume_left_phase[ph]
+            p_er = ero.volume_added_phase[ph] if ero is not None else 0.0
+            out["phases"][name] = {
+                "runout_m": ro,
+                "front_x_max": float(np.nanmax([r[f"{name}_front_x"] for r in rec.rows])),
+                "volume_m3": pf,
+                "volume_final_m3": pf,
+                "volume_initial_m3": p0,
+                "volume_left_domain_m3": p_left,
+                "volume_entrained_m3": p_er,
+                "mass_balance_error": (pf + p_left - p0 - p_er) / p0 if p0 > 0 else 0.0,
+                "front": [{"t": r["t"], "x": r[f"{name}_front_distance"]} for r in rec.rows],
+            }
+    return clean_json(out)
+
+
+def scores_of(scene: Scene, rec: Recorder) -> dict:
+    """``scores.json`` of a run against the scene's observed event (engine/scores.py)."""
+    from engine.scores import score
+
+    ter = scene.terrain
+    xs, ys = ter.cell_centres()
+    valid = ~ter.nodata_mask if ter.nodata_mask is not None else np.ones(ter.z.shape, bool)
+    deposit = rec.last.get("depth", np.zeros(ter.z.shape))
+    return clean_json(score(rec.max_depth, deposit, xs, ys, ter.dx * ter.dy, valid, scene.observed))
+
+
+def _run_warnings(res, v0: float) -> list[str]:
+    """What a run lost or left undone, one sentence each (summary.json and stderr)."""
+    out = []
+    for loss in res.losses:
+        where = "through a nodata hole of" if loss["edge"] == "nodata" else f"through the {loss['edge']} edge of"
+        out.append(f"{loss['volume_m3']:.4g} m3 ({100 * loss['volume_m3'] / v0:.3g} % of the initial volume) left "
+                   f"{where} the DTM: {loss['nodes']} nodes removed")
+    if res.stop_reason == "end_time":
+        out.append(f"the run ended at end_time = {res.t:g} s before the flow came to rest (the stop criterion "
+                   "was not met): the deposit and runout may not be final")
+    elif res.stop_reason == "max_steps":
+        out.append(f"the run ended at numerics.max_steps ({res.n_steps} steps) at t = {res.t:g} s")
+    elif res.stop_reason == "all_left":
+        out.append("every node left the DTM")
+    return out
+
+
+def clean_json(o):
+    if isinstance(o, float):
+        return None if not math.isfinite(o) else o
+    if isinstance(o, dict):
+        return {k: clean_json(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [clean_json(v) for v in o]
+    if isinstance(o, np.generic):
+        return clean_json(o.item())
+    return o
+
+
+def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summary: dict) -> None:
+    """The end-of-run products (rasters, time series, quicklook, summary) into ``folder``;
+    ``snapshots.nc`` is not among them: it is streamed during the run (see ``run``)."""
+    ter = scene.terrain
+    nod = np.nan
+    wet_max = rec.max_depth > 0
+    dep = rec.last.get("depth", np.zeros(ter.z.shape))
+    io.write_geotiff(folder / "max_depth.tif", rec.max_depth, ter, description="maximum flow depth (m)")
+    io.write_geotiff(folder / "deposit_depth.tif", dep, ter, description="final deposit depth (m)")
+    io.write_geotiff(folder / "max_speed.tif", rec.max_speed, ter, description="maximum speed (m/s)")
+    io.write_geotiff(folder / "max_pore_pressure.tif", np.where(wet_max & np.isfinite(rec.max_pb), rec.max_pb, nod),
+                     ter, description="maximum basal excess pore pressure (Pa)")
+    fin = rec.last.get("basal_excess_pore_pressure", np.zeros(ter.z.shape))
+    io.write_geotiff(folder / "final_pore_pressure.tif", np.where(dep > 1e-4, fin, nod), ter,
+                     description="final basal excess pore pressure (Pa)")
+    io.write_geotiff(folder / "max_p_rel.tif", np.where(wet_max & np.isfinite(rec.max_prel), rec.max_prel, nod),
+                     ter, description="maximum relative basal excess pore pressure (-)")
+    fin_rel = rec.last.get("p_rel", np.zeros(ter.z.shape))
+    io.write_geotiff(folder / "final_p_rel.tif", np.where(dep > 1e-4, fin_rel, nod), ter,
+                     description="final relative basal excess pore pressure (-)")
+    ero = getattr(rec, "erosion", None)
+    ero_grid = ero.erosion_depth() if ero is not None else np.zeros(ter.z.shape)
+    io.write_geotiff(folder / "erosion_depth.tif", ero_grid, ter, description="erosion depth normal to the bed (m)")
+    if "solid_depth" in rec.last:
+        io.write_geotiff(folder / "solid_depth.tif", rec.last["solid_depth"], ter, description="final solid depth (m)")
+        io.write_geotiff(folder / "fluid_depth.tif", rec.last["fluid_depth"], ter, description="final fluid depth (m)")
+        io.write_geotiff(folder / "porosity.tif", rec.last["porosity"], ter, description="final porosity (-)")
+    with open(folder / "timeseries.csv", "w", newline="") as f:
+        cols = list(rec.rows[0].keys())
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for r in rec.rows:
+            w.writerow(r)
+    ft = [r["t"] for r in rec.rows]
+    fx = [r["front_distance"] for r in rec.rows]
+    extra = None
+    if "phases" in summary:
+        extra = {f"{k} front": ([r["t"] for r in rec.rows], [r[f"{k}_front_distance"] for r in rec.rows])
+                 for k in ("solid", "fluid")}
+    if scn.report.quicklook:
+        io.write_quicklook(folder / "quicklook.png", ter, dep, ft, fx,
+                           f"{scn.scenario.name}: deposit, runout {summary['runout_m'] or 0:.1f} m", extra)
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
