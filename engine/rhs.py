@@ -358,7 +358,7 @@ class TwoPhase(Mixture):
         twophase.depth2(X, s.V, s.M, s.INV, s.HS, s.PH, s.PB, s.ACT, n, num.kernel_id, num.dim, num.shepard,
                         num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pb_oth,
                         s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
-        twophase.fields2(out.H, out.H_oth, P.pb, out.pb_oth, P.phase, n, out.hmix, out.por, out.dp,
+        twophase.fields2(out.H, out.H_oth, P.pb, out.pb_oth, P.phase, n, phys.n0, out.hmix, out.por, out.dp,
                          out.buoy, out.na)
         # the grain contacts of a solid node see its pore pressure; a fluid node none
         np.multiply(out.dp, self.solid, out=out.pbs)

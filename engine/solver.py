@@ -43,6 +43,7 @@ class Physics:
     nz: int = 20
     fd_scheme: int = 2
     fd_theta: float = 0.5
+    fd_porosity: bool = True  # two phases: the porosity term of eq. 4.53 in the FD columns
     fd_init: int = 0  # initial profile of the FD columns: 0 linear, 1 cosine, 2 uniform
     drained: np.ndarray | None = None  # permeable-zone raster (ny, nx) of 0/1 on the terrain grid
     # two-phase (phase 0 = solid, 1 = fluid); for one phase only row 0 is used
@@ -334,7 +335,10 @@ def _snapshot_at(P: Particles, e, t: float, ke: float, k) -> dict:
     act = P.active[k]
     hn = np.where(act, e.hn[k], 0.0)
     gn = e.gn[k]
-    rho_scale = np.where((hn > 0) & (gn > 0), gn * hn, 1.0)
+    # p_rel = dp_b / (rho' g_n h) over the mixture's normal depth (two phases: h_s + h_w at the
+    # solid node, the column its FD grid spans; one phase: the node's own depth)
+    h_mix = np.where(act, e.hmix[k] * e.cos[k], 0.0)
+    rho_scale = np.where((h_mix > 0) & (gn > 0), gn * h_mix, 1.0)
     return {
         "t": t,
         "x": P.x[k].copy(),

@@ -161,11 +161,13 @@ class CosinePore:
 class FdPore:
     """SPH-FD: a 1D finite-difference column of excess pore pressure per node (eq. 4.53),
     its base feeding the basal laws. Two phases: on the solid nodes, over the mixture depth
-    (lagged by one step) and with the porosity change."""
+    (lagged by one step) and with the porosity change of the skeleton by the fluid's flux
+    through it (``porosity_change``)."""
 
-    def __init__(self, phys, P, two_phase: bool):
+    def __init__(self, phys, P, two_phase: bool, model=None, num=None):
         self.phys = phys
         self.two = two_phase
+        self.model, self.num = model, num
         n = P.n
         if P.p is None:
             P.p = np.zeros((n, phys.nz))
@@ -176,23 +178,36 @@ class FdPore:
         self.zeros = np.zeros(n)
         self.fluid = (P.phase != 0) if two_phase else None
         self.hmix = Lagged()
-        self.por = Lagged()
+        self.w = np.zeros((n, 2))
+        self.rate = np.zeros(n)
 
     def reorder(self, perm):
         self.cv, self.Em = self.cv[perm], self.Em[perm]
         if self.fluid is not None:
             self.fluid = self.fluid[perm]
         self.hmix.reorder(perm)
-        self.por.reorder(perm)
+
+    def porosity_change(self, P, rhs0, dt):
+        """(n at the start of the step, n at its end) at the solid nodes: the porosity moves
+        only by the fluid's flux through the skeleton (``twophase.porosity_rate``)."""
+        n0 = np.clip(rhs0.por, 0.0, 0.999)
+        if not self.phys.fd_porosity:
+            return n0, n0
+        m, num = self.model, self.num
+        nl = m.nl
+        nl.ensure(P.x, P.v, P.hsm, P.active)
+        twophase.porosity_rate(P.x, P.v, P.M, P.hsm, P.phase, P.active, P.n, rhs0.hmix, rhs0.por,
+                               num.kernel_id, num.dim, num.kernel_scale, nl.off, nl.nbr, self.w, self.rate)
+        return n0, np.clip(n0 + dt * self.rate, 0.0, 0.999)
 
     def __call__(self, P, rhs0, inc, dt):
         ph = self.phys
         if self.two:
             hmix = rhs0.hmix * rhs0.cos
             dHm = rhs0.hmix - self.hmix.swap(rhs0.hmix)
-            por_prev = self.por.swap(rhs0.por)
             h_old = np.maximum(hmix - dHm * rhs0.cos, 0.0)
-            fd_column.fd_step(P.p, h_old, hmix, np.clip(por_prev, 0, 0.999), np.clip(rhs0.por, 0, 0.999),
+            n_old, n_new = self.porosity_change(P, rhs0, dt)
+            fd_column.fd_step(P.p, h_old, hmix, n_old, n_new,
                               self.cv, self.Em, ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
                               ph.fd_scheme, ph.fd_theta, self.out)
             self.out[self.fluid] = 0.0
@@ -298,7 +313,7 @@ def pipeline(model, P, phys, num, terrain, walls, entrainment=None) -> list:
     if phys.pore_model == "cosine":
         steps.append(CosinePore(phys, P, model.two_phase))
     elif phys.pore_model == "fd":
-        steps.append(FdPore(phys, P, model.two_phase))
+        steps.append(FdPore(phys, P, model.two_phase, model, num))
     if num.smoothing in ("monaghan", "benz"):
         steps.append(Smoothing(num, P))
     steps.append(LeaveDomain(terrain))

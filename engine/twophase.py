@@ -162,10 +162,18 @@ def forces2(v, M, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, pdx
 
 
 @njit(cache=True, fastmath=True)
-def fields2(H_own, H_oth, pb, pb_oth, phase, n, hmix, por, dp, buoy, na):
+def fields2(H_own, H_oth, pb, pb_oth, phase, n, n0, hmix, por, dp, buoy, na):
     """Per node of the two-phase model: mixture depth h = h_s + h_w, porosity n = h_w / h,
     the basal excess pore pressure dp_w seen by the node, the Archimedes buoyancy depth of a
-    solid node and the node's volume fraction n_a (n_w = n, n_s = 1 - n)."""
+    solid node and the node's volume fraction n_a (n_w = n, n_s = 1 - n).
+
+    Buoyancy: the skeleton of a solid depth h_s packed at the release porosity n0 holds the
+    pore volume n0 / (1 - n0) h_s; the fluid depth h_w fills it from the base, so the solid
+    submerged is ``min(h_s, h_w (1 - n0) / n0)``: all of it in a saturated mixture
+    (h_w >= n0 / (1 - n0) h_s, at any n0), less where the fluid has run off. The grain
+    contacts of a saturated solid then carry (rho_s - rho_w) g h_s = (rho - rho_w) g h, the
+    effective weight of the thesis's frictional law (eq. 2.99, 2.101)."""
+    f = (1.0 - n0) / n0 if n0 > 0.0 else 0.0
     for i in range(n):
         s = phase[i] == 0
         hm = H_own[i] + H_oth[i]
@@ -174,9 +182,7 @@ def fields2(H_own, H_oth, pb, pb_oth, phase, n, hmix, por, dp, buoy, na):
         p = Hw / hm if hm > 0.0 else 0.0
         por[i] = p
         dp[i] = pb[i] if s else pb_oth[i]
-        # the water displaced by the submerged solid volume unloads the grain contacts, so
-        # they carry (rho_s - rho_w) g h_s as in a saturated one-phase mixture
-        buoy[i] = min(H_oth[i], H_own[i]) if s else 0.0
+        buoy[i] = min(H_oth[i] * f, H_own[i]) if s else 0.0
         na[i] = 1.0 - p if s else p
 
 
@@ -316,3 +322,64 @@ def drag_exchange(v, mass, active, nreal, Ktot, Ftot, Fmax, dt, off, pj, kv, cnt
         impulse[i, 1] = jy
         dv[i, 0] = jx / mass[i]
         dv[i, 1] = jy / mass[i]
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def porosity_rate(x, v, M, hsm, phase, active, nreal, hmix, por, kernel_id, dim, scale, off, nbr, w, rate):
+    """The skeleton's porosity rate at the solid nodes, from the fluid's flux through it.
+
+    With ``h_s``, ``h_w`` each conserved (``dh_a/dt + div(h_a v_a) = 0``) and ``n = h_w / h``,
+    following the solid ``D_s n / Dt = -(1 - n) / h div(h_w (v_w - v_s))``: the porosity
+    changes only where the fluid moves relative to the skeleton (the third term of eq. 4.53,
+    ``-E_m / (1 - n) dn/dt``, is the skeleton's volumetric strain). Pass 1: the relative
+    velocity ``w_j = v_j - v_s(x_j)`` at the fluid nodes (the Shepard mean of the solid
+    neighbours' velocity); pass 2: ``div(h_w w)`` at the solid nodes by the SPH divergence
+    ``sum_j M_j w_j . grad_i W_ij`` over the fluid neighbours (ghosts excluded). Its error
+    scales with ``w``, so phases moving together give a zero rate, not the difference of two
+    kernel sums of different normalization (whose noise times E_m swamps the overburden).
+    ``w`` (N, 2) is scratch; ``rate`` (N,) is written (0 at fluid and inactive nodes)."""
+    sup = support(kernel_id)
+    for j in prange(nreal):
+        w[j, 0] = 0.0
+        w[j, 1] = 0.0
+        if not active[j] or phase[j] == 0:
+            continue
+        sw = 0.0
+        sx = 0.0
+        sy = 0.0
+        for k in range(off[j], off[j + 1]):
+            i = nbr[k]
+            if i >= nreal or phase[i] != 0 or not active[i]:
+                continue
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            r2 = dx * dx + dy * dy
+            hij = 0.5 * (hsm[i] + hsm[j])
+            if r2 >= (sup * hij) ** 2:
+                continue
+            ww = M[i] * W(kernel_id, math.sqrt(r2), hij, dim)
+            sw += ww
+            sx += ww * v[i, 0]
+            sy += ww * v[i, 1]
+        if sw > 0.0:
+            w[j, 0] = v[j, 0] - sx / sw
+            w[j, 1] = v[j, 1] - sy / sw
+    for i in prange(nreal):
+        rate[i] = 0.0
+        if not active[i] or phase[i] != 0 or hmix[i] <= 0.0:
+            continue
+        s = 0.0
+        for k in range(off[i], off[i + 1]):
+            j = nbr[k]
+            if j >= nreal or phase[j] == 0 or not active[j]:
+                continue
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            r2 = dx * dx + dy * dy
+            hij = 0.5 * (hsm[i] + hsm[j])
+            if r2 >= (sup * hij) ** 2 or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            _, dw = W_dW(kernel_id, r, hij, dim)
+            s += M[j] * (w[j, 0] * dx + w[j, 1] * dy) * dw / r
+        rate[i] = -(1.0 - por[i]) * s * scale / hmix[i]

@@ -289,6 +289,96 @@ def test_negligible_fluid_gives_one_phase_dry():
     assert abs(s - m) <= 0.02 * m, f"two-phase solid {s:.3f} m vs one-phase dry {m:.3f} m"
 
 
+@pytest.mark.parametrize("solid_fraction", [0.4, 0.6, 0.8])
+def test_saturated_solid_carries_the_effective_weight(solid_fraction):
+    """A saturated two-phase layer at rest (flat, frictional tan(phi_B) = 0.5, no excess pore
+    pressure): the grain contacts of an interior solid node carry the effective weight
+    (rho_s - rho_w) g h_s = (rho - rho_w) g h (Archimedes on the whole solid volume, at any
+    porosity; thesis eq. 2.101), so its friction deceleration is
+    f = tan(phi_B) (rho_s - rho_w) g / rho_s, within 1 %. (Below n = 0.5 a buoyancy depth of
+    min(h_w, h_s) left the solid 19 % too heavy at n = 0.4, 80 % at n = 0.2.)"""
+    d = _layer(1e-2, solid_fraction=solid_fraction)
+    d["model"]["rheology"] = {"law": "frictional", "mu": 0.5}
+    _, phys, _, P, e = _state(d)
+    x = P.x[:, 0]
+    mid = (P.phase == 0) & (x > 10.0) & (x < 50.0)
+    expect = 0.5 * (RHO_S - RHO_W) * phys.g / RHO_S
+    f = e.f[mid]
+    assert np.all(np.abs(f / expect - 1.0) <= 0.01), (f.min(), f.max(), expect)
+
+
+def test_liquefied_two_phase_layer_reports_p_rel_one():
+    """A liquefied two-phase layer (p_rel = 1, SPH-FD on the solid nodes, flat, at rest): the
+    solid's grain contacts carry nothing (friction 0 at the interior solid nodes), and the
+    relative basal excess the run reports, dp_b / (rho' g h) over the mixture depth h, is 1
+    within 0.02 at the first output (it is 1 / (1 - n) = 1.67 over the solid depth alone)."""
+    d = _layer(1e-2, solid_fraction=0.6)
+    d["release"]["p_rel"] = 1.0
+    d["scenario"]["end_time"] = 0.05
+    d["scenario"]["output_interval"] = 0.05
+    d["model"]["pore_pressure"] = {"model": "fd", "K": 1.5e-6, "k_v": 1e6, "nz": 20}
+    scene, phys, _, P, e = _state(copy.deepcopy(d))
+    x = P.x[:, 0]
+    mid = (P.phase == 0) & (x > 10.0) & (x < 50.0)
+    assert np.all(np.abs(e.f[mid]) <= 1e-9), e.f[mid].max()
+    scn = load_scenario(d)
+    scene, rec, res, _ = api.simulate_scenario(scn, None)
+    xs, _ = scene.terrain.cell_centres()
+    inner = (xs > 10.0) & (xs < 50.0)
+    p_rel = rec.rows and rec.last["p_rel"][0][inner]
+    assert np.all(np.abs(p_rel - 1.0) <= 0.02), (p_rel.min(), p_rel.max())
+
+
+def _rate(vs, vw, Hw):
+    """twophase.porosity_rate on a 1D lattice (spacing 0.1 m over [0, 20] m) with solid and
+    fluid nodes at the same points: solid depth 0.6 m, fluid depth Hw(x), velocities vs(x),
+    vw(x); returns (x, rate at the solid nodes, h_s, h)."""
+    from engine import twophase
+    from engine.kernels import lattice_sum
+    from engine.neighbours import VerletList
+
+    dx = 0.1
+    xs = np.arange(0.0, 20.0 + 1e-9, dx)
+    m = xs.size
+    x = np.zeros((2 * m, 2))
+    x[:m, 0] = xs
+    x[m:, 0] = xs
+    Hs = np.full(m, 0.6)
+    H = np.concatenate((Hs, Hw(xs)))
+    v = np.zeros((2 * m, 2))
+    v[:m, 0] = vs(xs)
+    v[m:, 0] = vw(xs)
+    hsm = np.full(2 * m, 1.3 * dx)
+    act = np.ones(2 * m, np.bool_)
+    phase = np.concatenate((np.zeros(m, np.int8), np.ones(m, np.int8)))
+    nl = VerletList(2.0, 0.2, np.zeros((0, 4)))
+    nl.ensure(x, v, hsm, act)
+    hmix = np.concatenate((Hs + Hw(xs), Hs + Hw(xs)))
+    por = np.concatenate((Hw(xs) / (Hs + Hw(xs)), Hw(xs) / (Hs + Hw(xs))))
+    w = np.zeros((2 * m, 2))
+    rate = np.zeros(2 * m)
+    twophase.porosity_rate(x, v, H * dx, hsm, phase, act, 2 * m, hmix, por, 0, 1,
+                           1.0 / lattice_sum(0, 1, 1.3), nl.off, nl.nbr, w, rate)
+    return xs, rate[:m], Hs, hmix[:m]
+
+
+def test_porosity_rate_is_the_fluid_flux_through_the_skeleton():
+    """The skeleton's porosity rate (third term of eq. 4.53) from conserved phase depths:
+    D_s n / Dt = -(1 - n) / h d(h_w (v_w - v_s))/dx. Closed forms on a 1D lattice, interior
+    nodes (3 m from the ends):
+    * phases moving together with a non-uniform velocity v = 1 + 0.1 x (the mixture
+      stretches, its porosity does not change): |rate| < 1e-12 1/s;
+    * fluid 0.5 m/s faster than the solid over h_w = 0.4 (1 + 0.02 x): the rate is
+      -(h_s / h^2) 0.5 * 0.008 within 2 %."""
+    xs, r, _, _ = _rate(lambda x: 1.0 + 0.1 * x, lambda x: 1.0 + 0.1 * x, lambda x: 0.4 + 0.0 * x)
+    inner = (xs > 3.0) & (xs < 17.0)
+    assert np.abs(r[inner]).max() < 1e-12
+    xs, r, Hs, h = _rate(lambda x: 1.0 + 0.0 * x, lambda x: 1.5 + 0.0 * x, lambda x: 0.4 * (1 + 0.02 * x))
+    expect = -(Hs / h ** 2) * 0.5 * 0.4 * 0.02
+    err = np.abs(r[inner] / expect[inner] - 1.0).max()
+    assert err <= 0.02, err
+
+
 # --------------------------------------------------------------------------- 5. auto
 def _auto_choice(d):
     scn = load_scenario(d)
