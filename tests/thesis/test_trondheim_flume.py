@@ -1,15 +1,33 @@
-"""The Trondheim flume with drainage rack (thesis 5.3; issue 4).
+"""The Trondheim (NTNU) flume with drainage rack (thesis 5.3; issues 4 and 10).
 
-Observed runouts from the start of the deposition area: 2.86 m (no obstacle), 2.08 m (solid
-plate), 1.61 m (rack). Over a drained rack the total basal pore pressure vanishes, so the
-relative basal excess is -rho_w / (rho - rho_w) = -1000 / 1050 = -0.952 (thesis eq. 5.4).
-Asserted: the rack stops the flow shortest (rack < plate and rack < none, by more than 10 %),
-the rack's runout within 20 % of 1.61 m, and the relative basal excess over the rack within
-0.05 of -0.952. The one-phase model does not separate the plate from no obstacle: their
-runouts (1.9-2.0 m) move by +-3 % under changes that should not matter (numerics.cfl 0.24 /
-0.25 / 0.26 gave 1.91 / 1.92 / 1.99 m without obstacle; the Verlet skin 0.19 / 0.21 gave
-1.89 / 1.93 m), so their order is not asserted; the observed 2.86 > 2.08 m is for the
-two-phase runs of the thesis.
+Observed (thesis 5.3.2): runouts from the start of the deposition area 2.86 m (no obstacle),
+2.08 m (solid plate), 1.61 m (rack); deposits ~2 cm on the plate and 5-6 cm on the rack.
+Over a drained rack the total basal pore pressure vanishes, so the relative basal excess is
+-rho_w / (rho - rho_w) = -1000 / 1050 = -0.952 (thesis eq. 5.4).
+
+The shipped cases ``trondheim_flume_{none,plate,rack}.toml`` run as the thesis runs them
+(5.3.3, Table 5-1): two phases, the SPH-FD columns on the solid nodes, a Manning fluid of
+n = 0.025, the rack draining; ``*_one_phase.toml`` are the one-phase mixture. Here both at
+600 release nodes (per phase; the files have 1500), which keeps the module near a minute.
+Measured (600 / 1500 nodes), runouts none / plate / rack:
+
+* two phases: 1.00 / 0.96 / 0.27 m (1500: 0.99 / 0.96 / 0.22 m), 35-85 % short;
+* one phase: 1.82 / 1.76 / 1.42 m (1500: 1.92 / - / 1.32 m), 12-36 % short.
+
+Neither meets the 15 % target. The fluid's Manning drag is what shortens the two-phase runs:
+with n = 0.001 the two-phase run without obstacle reaches 2.05 m, the one-phase result (the
+stiff Darcy drag, relaxation time ~3e-7 s, makes the phases move as the mixture). The
+deposits favour two phases: 5.1 cm (median over the rack's footprint) against the observed
+5-6 cm and 1.0-1.3 cm on the plate against ~2 cm, where one phase leaves 1.8 and 0.3 cm.
+
+Asserted: the two-phase rack stops the flow shortest (below 0.9 x the plate's and the open
+channel's runout) and the one-phase too; the relative basal excess over the rack within 0.05
+of -0.952; the two-phase rack deposit's median depth over the rack within the observed
+5-6 cm widened by 1 cm each side, and the plate's below half of it (thesis 2 cm against
+5-6 cm); one phase closer to every observed runout than two phases, its rack runout within
+20 % of 1.61 m; mass conserved per phase. The plate and the open channel are not ordered:
+their runouts differ by 2-4 %, within what changes that should not matter move them (+-3 %
+with numerics.cfl 0.24-0.26 or the Verlet skin, one phase).
 """
 
 from pathlib import Path
@@ -21,10 +39,13 @@ from engine import api
 from engine.config import load_scenario
 
 SCEN = Path(__file__).parent.parent.parent / "scenarios"
+OBS = {"none": 2.86, "plate": 2.08, "rack": 1.61}
+NODES = 600
 
 
-def _run(case):
-    scn = load_scenario(SCEN / f"trondheim_flume_{case}.toml")
+def _run(name):
+    scn = load_scenario(SCEN / f"{name}.toml")
+    scn.numerics.particles = NODES
     scene, rec, res, choice = api.simulate_scenario(scn, SCEN)
     summary = api.summary_of(scn, scene, rec, res, choice)
     return scene, rec, summary, choice
@@ -32,28 +53,64 @@ def _run(case):
 
 @pytest.fixture(scope="module")
 def runs():
-    return {c: _run(c) for c in ("none", "plate", "rack")}
+    out = {}
+    for c in OBS:
+        out[("two", c)] = _run(f"trondheim_flume_{c}")
+        out[("one", c)] = _run(f"trondheim_flume_{c}_one_phase")
+    return out
 
 
-@pytest.mark.slow
-def test_runout_order_and_rack_runout(runs):
-    ro = {c: runs[c][2]["runout_m"] for c in runs}
-    assert ro["rack"] < 0.9 * ro["plate"] and ro["rack"] < 0.9 * ro["none"], ro
-    assert abs(ro["rack"] - 1.61) <= 0.20 * 1.61, ro
-    assert runs["rack"][3]["pore_pressure"] == "fd"
-    for c in runs:
-        assert abs(runs[c][2]["mass_balance_error"]) < 1e-12
-
-
-@pytest.mark.slow
-def test_relative_pore_pressure_over_the_rack(runs):
-    scene, rec, summary, _ = runs["rack"]
+def _footprint(scene):
     xs, ys = scene.terrain.cell_centres()
     X, Y = np.meshgrid(xs, ys)
-    foot = (X > 5.2) & (X < 5.8) & (np.abs(Y) < 0.15) & (rec.last["depth"] > 2e-3)
+    return (X > 5.2) & (X < 5.8) & (np.abs(Y) < 0.15)
+
+
+@pytest.mark.slow
+def test_models_as_the_thesis_runs_them(runs):
+    for c in OBS:
+        _, _, s, choice = runs[("two", c)]
+        assert choice["phases"] == 2 and choice["pore_pressure"] == "fd", choice
+        assert abs(s["mass_balance_error"]) < 1e-12
+        for ph in ("solid", "fluid"):
+            assert abs(s["phases"][ph]["mass_balance_error"]) < 1e-12
+        _, _, s1, choice1 = runs[("one", c)]
+        assert choice1["phases"] == 1 and abs(s1["mass_balance_error"]) < 1e-12
+    assert runs[("one", "rack")][3]["pore_pressure"] == "fd"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["two", "one"])
+def test_rack_stops_the_flow_shortest(runs, model):
+    ro = {c: runs[(model, c)][2]["runout_m"] for c in OBS}
+    assert ro["rack"] < 0.9 * ro["plate"] and ro["rack"] < 0.9 * ro["none"], ro
+
+
+@pytest.mark.slow
+def test_one_phase_is_the_closer_runout_match(runs):
+    for c, obs in OBS.items():
+        r2 = runs[("two", c)][2]["runout_m"]
+        r1 = runs[("one", c)][2]["runout_m"]
+        assert abs(r1 - obs) < abs(r2 - obs), (c, r1, r2, obs)
+    r1 = runs[("one", "rack")][2]["runout_m"]
+    assert abs(r1 - 1.61) <= 0.20 * 1.61, r1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["two", "one"])
+def test_relative_pore_pressure_over_the_rack(runs, model):
+    scene, rec, _, _ = runs[(model, "rack")]
+    foot = _footprint(scene) & (rec.last["depth"] > 2e-3)
     assert foot.sum() > 10
     p_rel = np.median(rec.last["p_rel"][foot])
     assert abs(p_rel - (-1000.0 / 1050.0)) <= 0.05, p_rel
-    # and the rack holds a deposit thicker than the plate's
-    foot_all = (X > 5.2) & (X < 5.8) & (np.abs(Y) < 0.15)
-    assert rec.last["depth"][foot_all].max() > runs["plate"][1].last["depth"][foot_all].max()
+
+
+@pytest.mark.slow
+def test_two_phase_deposits_on_the_rack_and_the_plate(runs):
+    scene, rec, _, _ = runs[("two", "rack")]
+    foot = _footprint(scene)
+    rack = float(np.median(rec.last["depth"][foot]))
+    plate = float(np.median(runs[("two", "plate")][1].last["depth"][foot]))
+    assert 0.04 <= rack <= 0.07, rack
+    assert plate < 0.5 * rack, (plate, rack)
