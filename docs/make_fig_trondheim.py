@@ -2,8 +2,10 @@
 
     python docs/make_fig_trondheim.py      # writes docs/trondheim_deposits.png, docs/trondheim_pore_profiles.png
 
-Runs the three shipped scenarios; the pore-pressure profiles are the FD columns (eq. 4.53)
-of the nodes before, over and after the rack while the flow crosses it.
+Runs the three shipped scenarios (two phases, as the thesis runs them) and their one-phase
+variants (``*_one_phase.toml``); the deposit maps are the two-phase runs', the pore-pressure
+profiles the FD columns (eq. 4.53) of the solid nodes before, over and after the rack while the
+flow crosses it, over the mixture depth.
 """
 
 from pathlib import Path
@@ -24,8 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 OBS = {"none": 2.86, "plate": 2.08, "rack": 1.61}
 
 
-def run(case, keep=False):
-    scn = load_scenario(ROOT / "scenarios" / f"trondheim_flume_{case}.toml")
+def run(case, keep=False, suffix=""):
+    scn = load_scenario(ROOT / "scenarios" / f"trondheim_flume_{case}{suffix}.toml")
     scene = build_scene(scn, ROOT / "scenarios")
     phys, num, P, choice = api.prepare(scn, scene)
     rec = Recorder(scene.terrain, 2, num.kernel_id, scene.origin, scn.report.front_threshold, phys.rho_b, True,
@@ -35,7 +37,8 @@ def run(case, keep=False):
     def on_out(s):
         rec(s)
         if keep and s["p_column"] is not None:
-            cols.append((s["t"], s["x"].copy(), s["h"].copy(), s["p_column"].copy()))
+            solid = np.ones(s["x"].shape[0], bool) if s["phase"] is None else s["phase"] == 0
+            cols.append((s["t"], s["x"][solid], s["h_mix"][solid], s["p_column"][solid]))
 
     res = simulate(P, scene.terrain, scene.walls, phys, num, scn.scenario.end_time, scn.scenario.output_interval,
                    on_output=on_out)
@@ -44,6 +47,7 @@ def run(case, keep=False):
 
 def main():
     out = {c: run(c, keep=(c == "rack")) for c in ("none", "plate", "rack")}
+    one = {c: run(c, suffix="_one_phase")[2]["runout_m"] for c in out}
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     for ax, c in zip(axes, out, strict=True):
         scene, rec, s, _, _ = out[c]
@@ -53,7 +57,8 @@ def main():
         ax.axvline(6.0, color="k", lw=0.8)
         if c != "none":
             ax.add_patch(plt.Rectangle((5.2, -0.15), 0.6, 0.3, fill=False, ec="r", lw=1.2))
-        ax.set_title(f"{c}: runout {s['runout_m']:.2f} m from x = 6 m (observed {OBS[c]:.2f} m)")
+        ax.set_title(f"{c}: runout {s['runout_m']:.2f} m from x = 6 m, two phases "
+                     f"(one phase {one[c]:.2f} m; observed {OBS[c]:.2f} m)", fontsize=9)
         ax.set_ylabel("y (m)")
         ax.set_xlim(4.5, 10)
     axes[-1].set_xlabel("x (m)")
@@ -81,7 +86,7 @@ def main():
     fig.savefig(ROOT / "docs" / "trondheim_pore_profiles.png", dpi=110)
     for c in out:
         s = out[c][2]
-        print(c, round(s["runout_m"], 3))
+        print(c, round(s["runout_m"], 3), "one phase", round(one[c], 3))
 
 
 if __name__ == "__main__":

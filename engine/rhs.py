@@ -193,7 +193,7 @@ class Rhs:
             self.v_oth = np.zeros((n, 2))
             self.pb_oth = np.zeros(n)
             self.dp = np.zeros(n)
-            self.pbs = np.zeros(n)  # dp_w at solid nodes, 0 at fluid nodes
+            self.pbs = np.zeros(n)  # basal dp_w at solid nodes, 0 at fluid nodes
             self.buoy = np.zeros(n)
             self.na = np.zeros(n)
             self.Pd = np.zeros(n)
@@ -352,16 +352,19 @@ class TwoPhase(Mixture):
         n = P.n
         X = self._neighbours(P, x, v)
         s.PH[:n] = P.phase
-        s.PB[:n] = P.pb
+        # the phase pressures carry the depth-averaged excess (thesis eq. 3.164-3.169), the
+        # basal laws the basal one (eq. 2.99)
+        pbar = P.pbar if P.pbar is not None else P.pb
+        s.PB[:n] = pbar
         if nl.ng:
             copy_ghosts(nl.src, n, s.PB, s.PH)
         twophase.depth2(X, s.V, s.M, s.INV, s.HS, s.PH, s.PB, s.ACT, n, num.kernel_id, num.dim, num.shepard,
                         num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pb_oth,
                         s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
-        twophase.fields2(out.H, out.H_oth, P.pb, out.pb_oth, P.phase, n, phys.n0, out.hmix, out.por, out.dp,
+        twophase.fields2(out.H, out.H_oth, pbar, out.pb_oth, P.phase, n, phys.n0, out.hmix, out.por, out.dp,
                          out.buoy, out.na)
-        # the grain contacts of a solid node see its pore pressure; a fluid node none
-        np.multiply(out.dp, self.solid, out=out.pbs)
+        # the grain contacts of a solid node see its basal pore pressure; a fluid node none
+        np.multiply(P.pb, self.solid, out=out.pbs)
         self._terrain(P, x, v, out.pbs, out.buoy, out)
         twophase.pressure2(out.H, out.hmix, out.por, out.dp, P.phase, out.gp, phys.rho_s, phys.rho_w, n,
                            out.Pd, out.cw, out.coef)

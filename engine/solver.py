@@ -93,10 +93,11 @@ class Particles:
     pb: np.ndarray  # (N,) basal excess pore pressure (Pa)
     active: np.ndarray  # (N,) bool: False once a node leaves the terrain
     p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
+    pbar: np.ndarray | None = None  # (N,) depth-averaged excess pore pressure (Pa), two phases
     phase: np.ndarray | None = None  # (N,) int8: 0 solid / mixture, 1 fluid (two-phase runs)
     order: np.ndarray | None = None  # (N,) the original index of each node, once sorted
 
-    FIELDS = ("x", "v", "M", "H", "hsm", "pb", "active", "p", "phase", "order")
+    FIELDS = ("x", "v", "M", "H", "hsm", "pb", "active", "p", "pbar", "phase", "order")
 
     @property
     def n(self):
@@ -345,6 +346,7 @@ def _snapshot_at(P: Particles, e, t: float, ke: float, k) -> dict:
         "v": P.v[k].copy(),
         "speed": np.where(act, e.speed[k], 0.0),
         "h": hn,  # normal depth
+        "h_mix": h_mix,  # normal depth of the mixture (two phases: h_s + h_w; one phase: h)
         "H": P.H[k].copy(),
         "M": P.M[k].copy(),
         "hsm": P.hsm[k].copy(),

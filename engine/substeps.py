@@ -131,6 +131,16 @@ class Lagged:
             self.prev = self.prev[perm]
 
 
+# Depth average of the quarter-cosine profile over its basal value, 2 / pi (eq. 4.56).
+COSINE_MEAN = 2.0 / math.pi
+
+
+def column_mean(p: np.ndarray) -> np.ndarray:
+    """Depth average of each FD column (N, nz) over zeta in [0, 1], by the trapezoidal rule:
+    the depth-averaged excess of the depth-integrated pressures (thesis eq. 3.164-3.169)."""
+    return (p.sum(axis=1) - 0.5 * (p[:, 0] + p[:, -1])) / (p.shape[1] - 1)
+
+
 class CosinePore:
     """Quarter-cosine basal excess pore pressure (eq. 4.63). One phase: the node's own depth
     change; two phases: the mixture depth at the solid nodes, lagged by one step."""
@@ -141,6 +151,8 @@ class CosinePore:
         self.mask = (P.phase == 0).astype(np.int8) if two_phase else np.ones(P.n, np.int8)
         self.out = np.zeros(P.n)
         self.hmix = Lagged()
+        if two_phase:
+            P.pbar = COSINE_MEAN * P.pb
 
     def reorder(self, perm):
         self.mask = self.mask[perm]
@@ -156,6 +168,8 @@ class CosinePore:
         cosine_update(P.pb, hn, dHm, rhs0.cos, rhs0.gp, ph.c_v, ph.rho_b, ph.rho_w, rhs0.drained, dt,
                       self.mask, self.out)
         P.pb, self.out = self.out, P.pb
+        if self.two:
+            P.pbar = COSINE_MEAN * P.pb
 
 
 class FdPore:
@@ -172,6 +186,8 @@ class FdPore:
         if P.p is None:
             P.p = np.zeros((n, phys.nz))
             fd_column.init_column(P.pb, phys.nz, phys.fd_init, P.p)
+        if two_phase:
+            P.pbar = column_mean(P.p)
         self.out = np.empty_like(P.p)
         self.cv = np.full(n, phys.c_v)
         self.Em = np.full(n, phys.E_m)
@@ -218,6 +234,8 @@ class FdPore:
                               ph.fd_scheme, ph.fd_theta, self.out)
         P.p, self.out = self.out, P.p
         P.pb = P.p[:, 0].copy()
+        if self.two:
+            P.pbar = column_mean(P.p)
 
 
 class Smoothing:

@@ -10,7 +10,12 @@ Pressure per unit density of phase a (MODEL.md section 4, pressure convention ``
     P_s = 1/2 g_p h h_s - dp_w h n / rho_s        P_w = 1/2 g_p h h_w + dp_w h n / rho_w
 
 in the symmetric SPH form over the node's own phase, plus the interface term
-``(1/2 rho_w g_p h^2 + dp_w h) grad(n_a) / (rho_a h_a)`` with ``n_w = n``, ``n_s = 1 - n``.
+``(1/2 rho_w g_p h^2 + dp_w h) grad(n_a) / (rho_a h_a)`` with ``n_w = n``, ``n_s = 1 - n``;
+``dp_w`` is the depth-averaged excess pore pressure (the overbar of eq. 3.164-3.169: the
+integral of the pore pressure over the depth is ``1/2 rho_w g h^2 + dp_w h``), the mean of the
+SPH-FD column or 2/pi of the quarter cosine's basal value; the basal laws take the basal
+excess (eq. 2.99). Over a drained rack the basal excess is ``-rho_w g h`` while the column
+above keeps its own: the basal value in the pressures would make the fluid's negative.
 
 The interaction force ``R = C (v_w - v_s)`` per unit volume is applied after each step
 pairwise between a solid node i and a fluid node j with the coupling
@@ -164,7 +169,9 @@ def forces2(v, M, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, pdx
 @njit(cache=True, fastmath=True)
 def fields2(H_own, H_oth, pb, pb_oth, phase, n, n0, hmix, por, dp, buoy, na):
     """Per node of the two-phase model: mixture depth h = h_s + h_w, porosity n = h_w / h,
-    the basal excess pore pressure dp_w seen by the node, the Archimedes buoyancy depth of a
+    the excess pore pressure dp_w of the phase pressures seen by the node (``pb``: the solid
+    nodes' depth-averaged excess, eq. 3.164-3.169; ``pb_oth`` its interpolation at the fluid
+    nodes), the Archimedes buoyancy depth of a
     solid node and the node's volume fraction n_a (n_w = n, n_s = 1 - n).
 
     Buoyancy: the skeleton of a solid depth h_s packed at the release porosity n0 holds the

@@ -9,16 +9,18 @@ The shipped cases ``trondheim_flume_{none,plate,rack}.toml`` run as the thesis r
 (5.3.3, Table 5-1): two phases, the SPH-FD columns on the solid nodes, a Manning fluid of
 n = 0.025, the rack draining; ``*_one_phase.toml`` are the one-phase mixture. Here both at
 600 release nodes (per phase; the files have 1500), which keeps the module near a minute.
-Measured (600 / 1500 nodes), runouts none / plate / rack:
+Measured at 600 nodes, runouts none / plate / rack:
 
-* two phases: 1.00 / 0.96 / 0.27 m (1500: 0.99 / 0.96 / 0.22 m), 35-85 % short;
-* one phase: 1.82 / 1.76 / 1.42 m (1500: 1.92 / - / 1.32 m), 12-36 % short.
+* two phases: 0.98 / 0.97 / 0.27 m, 53-83 % short (1500 nodes: rack 0.23 m);
+* one phase: 1.82 / 1.76 / 1.42 m (1500 nodes: 1.92 / - / 1.32 m), 12-36 % short.
 
 Neither meets the 15 % target. The fluid's Manning drag is what shortens the two-phase runs:
-with n = 0.001 the two-phase run without obstacle reaches 2.05 m, the one-phase result (the
-stiff Darcy drag, relaxation time ~3e-7 s, makes the phases move as the mixture). The
-deposits favour two phases: 5.1 cm (median over the rack's footprint) against the observed
-5-6 cm and 1.0-1.3 cm on the plate against ~2 cm, where one phase leaves 1.8 and 0.3 cm.
+with n = 0.001 the two-phase run without obstacle reaches 2.08 m, the one-phase result (the
+stiff Darcy drag, relaxation time ~3e-7 s, makes the phases move as the mixture); with the
+Manning stress on the mixture depth and the fluid's share n of the bed (n_eff = 0.0136) it
+reaches 1.59 m, the rack 0.55 m. The deposits favour two phases: 6.7 cm (median over the
+rack's footprint, 600 and 1500 nodes) against the observed 5-6 cm and 0.9 cm on the plate against ~2 cm, where
+one phase leaves 1.8 and 0.3 cm.
 
 Asserted: the two-phase rack stops the flow shortest (below 0.9 x the plate's and the open
 channel's runout) and the one-phase too; the relative basal excess over the rack within 0.05

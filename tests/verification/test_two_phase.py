@@ -329,6 +329,44 @@ def test_liquefied_two_phase_layer_reports_p_rel_one():
     assert np.all(np.abs(p_rel - 1.0) <= 0.02), (p_rel.min(), p_rel.max())
 
 
+@pytest.mark.parametrize("initial, mean", [("linear", 0.5), ("cosine", None)])
+def test_phase_pressures_carry_the_depth_averaged_excess(initial, mean):
+    """A liquefied two-phase layer (flat, 2 m, n = 0.4, p_rel = 1, SPH-FD on the solid nodes):
+    the fluid's depth-integrated pressure per unit density (thesis eq. 3.164, 3.169) is
+    P_w = 1/2 g h h_w + dp_mean h n / rho_w with dp_mean the depth average of the excess
+    column: p_b / 2 for the linear start, the trapezoidal mean of the quarter cosine on the
+    20-point grid (2/pi p_b to 0.2 %) for the cosine start; at the interior fluid nodes within
+    1 %. (The basal value in its place doubles the excess term of the linear start, and over a
+    drained base, p_b = -rho_w g h, makes P_w negative.)"""
+    from engine.substeps import pipeline
+
+    d = _layer(1e-2, solid_fraction=0.6, thickness=2.0)
+    d["release"]["p_rel"] = 1.0
+    d["model"]["pore_pressure"] = {"model": "fd", "K": 1.5e-6, "k_v": 1e6, "nz": 20,
+                                   "initial_profile": initial}
+    scn = load_scenario(d)
+    scene = build_scene(scn, None)
+    phys, num, P, _ = api.prepare(scn, scene)
+    model = model_for(P, scene.terrain, scene.walls, phys, num)
+    model.prepare(P, 1)
+    pipeline(model, P, phys, num, scene.terrain, scene.walls)
+    e = model.evaluate(P, P.x, P.v, model.stages[0])
+    g, h, n = phys.g, 2.0, 0.4
+    rho = 0.6 * RHO_S + 0.4 * RHO_W
+    p_b = (rho - RHO_W) * g * h
+    if mean is None:
+        z = np.linspace(0.0, 1.0, 20)
+        prof = np.cos(0.5 * np.pi * z)
+        prof[-1] = 0.0
+        mean = (prof.sum() - 0.5 * (prof[0] + prof[-1])) / 19
+        assert abs(mean / (2 / np.pi) - 1) < 2e-3
+    expect = 0.5 * g * h * n * h + mean * p_b * h * n / RHO_W
+    x = P.x[:, 0]
+    mid = (P.phase == 1) & (x > 10.0) & (x < 50.0)
+    Pw = e.Pd[mid] * e.H[mid] ** 2
+    assert np.all(np.abs(Pw / expect - 1.0) <= 0.01), (Pw.min(), Pw.max(), expect)
+
+
 def _rate(vs, vw, Hw):
     """twophase.porosity_rate on a 1D lattice (spacing 0.1 m over [0, 20] m) with solid and
     fluid nodes at the same points: solid depth 0.6 m, fluid depth Hw(x), velocities vs(x),
