@@ -14,6 +14,10 @@ Measured at 600 nodes, runouts none / plate / rack:
 * two phases: 0.98 / 0.97 / 0.27 m, 53-83 % short (1500 nodes: rack 0.23 m);
 * one phase: 1.82 / 1.76 / 1.42 m (1500 nodes: 1.92 / - / 1.32 m), 12-36 % short.
 
+As the thesis, in 1D (dimension = 1, no spreading over the 2.2 m wide deposition area), the
+two-phase runs give 1.38 / 1.21 / 0.22 m: ordered none > plate > rack, still short (the
+thesis's own 1D runs overshoot none and plate, 5.3.4).
+
 Neither meets the 15 % target. The fluid's Manning drag is what shortens the two-phase runs:
 with n = 0.001 the two-phase run without obstacle reaches 2.08 m, the one-phase result (the
 stiff Darcy drag, relaxation time ~3e-7 s, makes the phases move as the mixture); with the
