@@ -195,7 +195,7 @@ class Recorder:
             "volume_m3": vol,
             "volume_moving_m3": float(M[moving].sum()),
             "max_basal_excess_pa": float(snap["pb"][act].max()) if act.any() else 0.0,
-            "mean_p_rel": float((M[act] * snap["p_rel"][act]).sum() / vol) if vol > 0 else 0.0,
+            "mean_p_rel": self._mean_p_rel(snap, act, phase),
             "kinetic_energy_j": snap["ke"],
             "volume_eroded_m3": self.erosion.volume_eroded if self.erosion is not None else 0.0,
             **extra,
@@ -207,6 +207,14 @@ class Recorder:
                         "p_column": snap.get("p_column"), "phase": None if phase is None else phase.copy()}
             self.sink.frame(t, g, prof)
         self.n_frames += 1
+
+    @staticmethod
+    def _mean_p_rel(snap, act, phase) -> float:
+        """Volume-weighted mean p_rel of the nodes that carry pore pressure (two phases: the
+        solid nodes; the fluid nodes carry none and would dilute it by the porosity)."""
+        m = act if phase is None else act & (phase == 0)
+        vol = float(snap["M"][m].sum())
+        return float((snap["M"][m] * snap["p_rel"][m]).sum() / vol) if vol > 0 else 0.0
 
     # ------------------------------------------------------------------ end of run
     def reach(self, depth: np.ndarray) -> tuple[float, float]:

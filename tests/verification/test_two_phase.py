@@ -311,7 +311,9 @@ def test_liquefied_two_phase_layer_reports_p_rel_one():
     """A liquefied two-phase layer (p_rel = 1, SPH-FD on the solid nodes, flat, at rest): the
     solid's grain contacts carry nothing (friction 0 at the interior solid nodes), and the
     relative basal excess the run reports, dp_b / (rho' g h) over the mixture depth h, is 1
-    within 0.02 at the first output (it is 1 / (1 - n) = 1.67 over the solid depth alone)."""
+    within 0.02 at the first output (it is 1 / (1 - n) = 1.67 over the solid depth alone), and
+    the time series' mean p_rel over the solid nodes above 0.9 (0.6 if the fluid nodes count;
+    the layer's ends, 2 of 60 m, pull it a little below 1)."""
     d = _layer(1e-2, solid_fraction=0.6)
     d["release"]["p_rel"] = 1.0
     d["scenario"]["end_time"] = 0.05
@@ -325,8 +327,10 @@ def test_liquefied_two_phase_layer_reports_p_rel_one():
     scene, rec, res, _ = api.simulate_scenario(scn, None)
     xs, _ = scene.terrain.cell_centres()
     inner = (xs > 10.0) & (xs < 50.0)
-    p_rel = rec.rows and rec.last["p_rel"][0][inner]
+    p_rel = rec.last["p_rel"][0][inner]
     assert np.all(np.abs(p_rel - 1.0) <= 0.02), (p_rel.min(), p_rel.max())
+    # the time series' mean over the solid nodes, not diluted by the fluid's (1 - n = 0.6)
+    assert rec.rows[0]["mean_p_rel"] > 0.9, rec.rows[0]["mean_p_rel"]
 
 
 @pytest.mark.parametrize("initial, mean", [("linear", 0.5), ("cosine", None)])
