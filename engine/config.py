@@ -138,7 +138,7 @@ class PorePressureSection(_Strict):
     scheme: Literal["ftcs", "theta", "cn", "auto"] = Field("auto", description="FD time scheme; auto = FTCS within its bound, else theta.")
     theta: float = Field(0.5, ge=0.5, le=1.0, description="theta of the theta scheme (0.5 = Crank-Nicolson).")
     porosity_source: bool = Field(True, description="Two phases, SPH-FD: keep the third term of eq. 4.53, -E_m/(1-n) dn/dt, with the skeleton's porosity rate from the fluid's flux through it. false drops it: for a drag so stiff that the phases move together (relaxation time far below the time step) the porosity of the skeleton does not change, and the term, E_m/(rho' g h) times the SPH noise of the rate, would only add noise.")
-    initial_profile: Literal["linear", "cosine", "uniform"] = Field("cosine", description="Initial excess pore pressure through the depth of the FD columns: cosine (the quarter-cosine model's own shape, eq. 4.56; the default for now), linear p_rel rho' g (h - z) (the same p_rel at every depth, thesis Figure 5-12a) or uniform (the basal value below a drained surface). The cosine model always uses its cosine.")
+    initial_profile: Literal["linear", "cosine", "uniform"] = Field("cosine", description="Initial excess pore pressure through the depth of the FD columns: cosine (the quarter-cosine model's own shape, eq. 4.56; the default for now: linear halves the Trondheim flume runouts, two phases 0.98/0.97/0.27 -> 0.50/0.50/0 m, one phase 2.14/2.04/1.42 -> 1.55/1.48/0.61 m), linear p_rel rho' g (h - z) (the same p_rel at every depth, thesis Figure 5-12a) or uniform (the basal value below a drained surface). The cosine model always uses its cosine.")
 
 
 def _check_entry(registry: dict, v: dict, kind: str) -> dict:
