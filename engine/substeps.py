@@ -169,7 +169,8 @@ class CosinePore:
                       self.mask, self.out)
         P.pb, self.out = self.out, P.pb
         if self.two:
-            P.pbar = COSINE_MEAN * P.pb
+            # a drained column holds the linear excess -rho_w g (h - z): mean half its base
+            P.pbar = np.where(rhs0.drained, 0.5, COSINE_MEAN) * P.pb
 
 
 class FdPore:

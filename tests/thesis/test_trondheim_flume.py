@@ -11,7 +11,7 @@ n = 0.025, the rack draining; ``*_one_phase.toml`` are the one-phase mixture wit
 SPH-FD columns. Here both at 600 release nodes (per phase; the files have 1500), which keeps
 the module near a minute. Measured runouts none / plate / rack (600 nodes; 1500 in brackets):
 
-* two phases: 0.98 / 0.97 / 0.27 m, 53-83 % short (rack 0.23 m);
+* two phases: 0.98 / 0.97 / 0.27 m, 53-83 % short (0.98 / 0.95 / 0.23 m);
 * one phase: 2.14 / 2.04 / 1.42 m, -25 / -2 / -12 % (2.31 / 2.31 / 1.32 m, -19 / +11 / -18 %).
 
 As the thesis, in 1D (dimension = 1, no spreading over the 2.2 m wide deposition area), the
@@ -24,7 +24,7 @@ one-phase 2.14 m (the stiff Darcy drag, relaxation time ~3e-7 s, makes the phase
 mixture); with the Manning stress on the mixture depth and the
 fluid's share n of the bed (n_eff = 0.0136) it reaches 1.59 m, the rack 0.55 m. The deposits
 favour two phases: 6.7 cm (median over the rack's footprint, 600 and 1500 nodes) against the
-observed 5-6 cm and 0.9 cm on the plate against ~2 cm, where one phase leaves 1.8 (1.6) and
+observed 5-6 cm and 0.9 cm on the plate (600 and 1500) against ~2 cm, where one phase leaves 1.8 (1.6) and
 0.4 (0.2) cm.
 
 Asserted: the rack stops the flow shortest in both models (below 0.9 x the plate's and the open
