@@ -43,6 +43,7 @@ class Physics:
     nz: int = 20
     fd_scheme: int = 2
     fd_theta: float = 0.5
+    fd_porosity: bool = True  # two phases: the porosity term of eq. 4.53 in the FD columns
     fd_init: int = 0  # initial profile of the FD columns: 0 linear, 1 cosine, 2 uniform
     drained: np.ndarray | None = None  # permeable-zone raster (ny, nx) of 0/1 on the terrain grid
     # two-phase (phase 0 = solid, 1 = fluid); for one phase only row 0 is used
@@ -93,10 +94,11 @@ class Particles:
     pb: np.ndarray  # (N,) basal excess pore pressure (Pa)
     active: np.ndarray  # (N,) bool: False once a node leaves the terrain
     p: np.ndarray | None = None  # (N, nz) FD pore-pressure columns
+    pbar: np.ndarray | None = None  # (N,) depth-averaged excess pore pressure (Pa), two phases
     phase: np.ndarray | None = None  # (N,) int8: 0 solid / mixture, 1 fluid (two-phase runs)
     order: np.ndarray | None = None  # (N,) the original index of each node, once sorted
 
-    FIELDS = ("x", "v", "M", "H", "hsm", "pb", "active", "p", "phase", "order")
+    FIELDS = ("x", "v", "M", "H", "hsm", "pb", "active", "p", "pbar", "phase", "order")
 
     @property
     def n(self):
@@ -339,13 +341,17 @@ def _snapshot_at(P: Particles, e, t: float, ke: float, k) -> dict:
     act = P.active[k]
     hn = np.where(act, e.hn[k], 0.0)
     gn = e.gn[k]
-    rho_scale = np.where((hn > 0) & (gn > 0), gn * hn, 1.0)
+    # p_rel = dp_b / (rho' g_n h) over the mixture's normal depth (two phases: h_s + h_w at the
+    # solid node, the column its FD grid spans; one phase: the node's own depth)
+    h_mix = np.where(act, e.hmix[k] * e.cos[k], 0.0)
+    rho_scale = np.where((h_mix > 0) & (gn > 0), gn * h_mix, 1.0)
     return {
         "t": t,
         "x": P.x[k].copy(),
         "v": P.v[k].copy(),
         "speed": np.where(act, e.speed[k], 0.0),
         "h": hn,  # normal depth
+        "h_mix": h_mix,  # normal depth of the mixture (two phases: h_s + h_w; one phase: h)
         "H": P.H[k].copy(),
         "M": P.M[k].copy(),
         "hsm": P.hsm[k].copy(),
