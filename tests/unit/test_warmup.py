@@ -10,6 +10,7 @@ import pytest
 
 from engine import api, cli, warmup
 from engine.config import load_scenario
+from runout import cli as runout_cli
 
 
 def test_warm_up_scenarios_cover_the_variants():
@@ -66,7 +67,7 @@ def test_runout_worker_switch(monkeypatch, flag, env):
     monkeypatch.setattr(app_mod.app, "worker_main", lambda argv: None)
     get_settings.cache_clear()
     try:
-        args = cli.build_parser().parse_args(["worker", *flag])
+        args = runout_cli.build_parser().parse_args(["worker", *flag])
         assert args.func(args) == 0
         assert os.environ.get("RUNOUT_WARMUP") == env
         assert get_settings().warmup is (env is None)

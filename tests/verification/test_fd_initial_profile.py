@@ -9,7 +9,7 @@ drained top, p_rel = 1, c_v = 0.02 m2/s, T_v = c_v t / h^2:
   the basal excess then follows Terzaghi's series for that start,
   ``p_b / p_b0 = sum_m 2 / M^2 exp(-M^2 T_v)``, ``M = (2m + 1) pi / 2``, within 0.02 for
   T_v <= 1;
-* ``"cosine"`` (the default for now): the basal excess decays as ``exp(-pi^2 T_v / 4)`` within 0.02;
+* ``"cosine"``: the basal excess decays as ``exp(-pi^2 T_v / 4)`` within 0.02;
 * ``"uniform"``: ``p_b / p_b0 = sum_m 2 / M sin(M) exp(-M^2 T_v)`` within 0.02 (checked where
   the FD grid resolves the start's jump at the surface, T_v >= 0.05).
 """
@@ -54,9 +54,9 @@ def _series(Tv, weight, terms=400):
     return sum(weight(M) * math.exp(-M * M * Tv) for M in ((2 * m + 1) * math.pi / 2 for m in range(terms)))
 
 
-def test_the_default_start_is_the_cosine():
+def test_the_default_start_is_linear():
     assert load_scenario({"scenario": {"end_time": 1.0}, "terrain": {"kind": "plane"},
-                          "release": {"box": {"x": [1.0, 5.0]}}}).model.pore_pressure.initial_profile == "cosine"
+                          "release": {"box": {"x": [1.0, 5.0]}}}).model.pore_pressure.initial_profile == "linear"
 
 
 def test_linear_start_is_liquefied_through_the_depth_and_follows_its_series():
