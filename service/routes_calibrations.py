@@ -21,8 +21,9 @@ from service.submit import inspect_scenario
 from service.views import ensemble_view, media_type
 from worker.calibrations import CalibrationSpec, create_calibration
 from worker.ensembles import ensemble_view_state
+from worker.jobs import SUCCESSFUL
 from worker.schedules import launch_ensemble
-from worker.store import SUCCESSFUL, is_id, remove_tree
+from worker.store import is_id, remove_tree
 
 router = APIRouter(prefix="/v1/calibrations", tags=["calibrations"])
 Office = Annotated[str, Depends(office_of)]

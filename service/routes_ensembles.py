@@ -19,8 +19,9 @@ from service.submit import inspect_scenario
 from service.views import ensemble_view, media_type
 from worker.ensembles import EnsembleSpec, create_ensemble, ensemble_view_state, member_count
 from worker.execute import dismiss_job
+from worker.jobs import SUCCESSFUL, TERMINAL, dismiss
 from worker.schedules import launch_ensemble, next_fire, shortest_interval, to_iso, validate_cron
-from worker.store import DISMISSED, SUCCESSFUL, TERMINAL, is_id, now_iso, remove_tree, scoped_id
+from worker.store import is_id, now_iso, remove_tree, scoped_id
 
 router = APIRouter(prefix="/v1", tags=["ensembles"])
 Office = Annotated[str, Depends(office_of)]
@@ -98,10 +99,7 @@ def cancel_ensemble(request: Request, ens_id: str, office: Office) -> dict:
     ctx = request.app.state.ctx
     ens = own_ensemble(request, ens_id, office)
     if ens["status"] not in TERMINAL:
-        def upd(r: dict) -> None:
-            if r["status"] not in TERMINAL:
-                r.update(status=DISMISSED, finished=now_iso(), message="dismissed by request")
-        ens = ctx.store.update_ensemble(ens_id, upd)
+        ens, _ = ctx.store.change_ensemble(ens_id, dismiss)
         for mid in ens["members"]:
             dismiss_job(ctx.store, mid)
     return _view(request, ens)

@@ -13,7 +13,8 @@ from service.errors import Conflict, NotFound
 from service.ratelimit import rate_limited
 from service.submit import Upload, accept_job
 from service.views import PRODUCTS, job_view, media_type
-from worker.store import SUCCESSFUL, TERMINAL, is_id
+from worker.jobs import SUCCESSFUL, TERMINAL
+from worker.store import is_id
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 Office = Annotated[str, Depends(office_of)]

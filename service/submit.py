@@ -29,15 +29,13 @@ from service.errors import (
     Unprocessable,
     from_domain,
 )
+from worker import jobs
+from worker.jobs import ACCEPTED, RUNNING, TERMINAL
 from worker.settings import Settings
 from worker.store import (
-    ACCEPTED,
-    RUNNING,
-    TERMINAL,
     JobStore,
     new_job_record,
     remove_tree,
-    reset_job,
     run_id_of,
     scoped_id,
     write_json_atomic,
@@ -350,13 +348,13 @@ def _existing(store: JobStore, dispatcher: Any, rec: dict, rerun: bool,
         st, tok, tid = rec["status"], rec.get("attempt_token"), rec.get("task_id")
         try:
             new = requeue(store, dispatcher, rec["id"], "rerun=true on a stuck job",
-                          lambda r: r["status"] == st and r.get("attempt_token") == tok and r.get("task_id") == tid)
+                          lambda r: r.status == st and r.attempt_token == tok and r.task_id == tid)
         except Exception as e:
             raise _later(e) from None
         return (new, True) if new is not None else (store.read_job(rec["id"]) or rec, False)
     task_id = uuid.uuid4().hex
     remove_tree(store.job_dir(rec["id"]) / "outputs")
-    rec = store.update_job(rec["id"], lambda r: reset_job(r, task_id))
+    rec, _ = store.change_job(rec["id"], lambda r: jobs.rerun(r, task_id))
     try:
         dispatcher.submit_job(rec["id"], task_id)
     except Exception as e:

@@ -17,17 +17,12 @@ import json
 import logging
 import os
 import uuid
+from pathlib import Path
+from typing import Any
 
-from worker.store import (
-    DISMISSED,
-    FAILED,
-    SUCCESSFUL,
-    TERMINAL,
-    JobStore,
-    now_iso,
-    read_json,
-    remove_tree,
-)
+from worker import jobs
+from worker.jobs import SUCCESSFUL, TERMINAL, EnsembleRecord, Reason, now_iso
+from worker.store import JobStore, read_json, remove_tree
 
 log = logging.getLogger("runout.worker")
 
@@ -72,11 +67,9 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
     states = {m: (store.read_job(m) or {}).get("status") for m in ens["members"]}
     ok = [m for m in ens["members"] if states[m] == SUCCESSFUL]
     if not ok:
-        def fail(r: dict) -> None:
-            if r["status"] not in TERMINAL:
-                r.update(status=FAILED, finished=now_iso(), message="no member succeeded",
-                         error={"field": "members", "message": "no member succeeded", "type": "ensemble_failed"})
-        return {"ensemble": ens_id, "status": store.update_ensemble(ens_id, fail)["status"]}
+        rec, _ = store.change_ensemble(ens_id, lambda r: jobs.fail(r, "no member succeeded", field="members",
+                                                                   type_="ensemble_failed"))
+        return {"ensemble": ens_id, "status": rec["status"]}
 
     spec = ens["spec"]
     work = ens_dir / f".work-{uuid.uuid4().hex[:12]}"
@@ -125,22 +118,24 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
             best = write_calibration(store, ens, out)
             names += [n for n in PRODUCTS if (out / n).exists()]
 
-        result: dict = {}
-
-        def finish(r: dict) -> None:
-            if r["status"] == DISMISSED:
-                result["status"] = DISMISSED
-                return
-            final = ens_dir / "outputs"
-            if not final.exists():
-                os.rename(out, final)
-            r.update(status=SUCCESSFUL, finished=now_iso(), message=f"{len(ok)} of {len(ens['members'])} members successful",
-                     products=names)
-            if ens.get("calibration"):
-                r["best"] = {k: best.get(k) for k in ("member", "parameters", "objective")}
-            result["status"] = SUCCESSFUL
-
-        store.update_ensemble(ens_id, finish)
+        message = f"{len(ok)} of {len(ens['members'])} members successful"
+        best_of = {k: best.get(k) for k in ("member", "parameters", "objective")} if ens.get("calibration") else None
+        _, status = store.change_ensemble(ens_id, lambda r: _finish(r, ens_dir / "outputs", out, message, names,
+                                                                    best_of))
     finally:
         remove_tree(work)
-    return {"ensemble": ens_id, "status": result.get("status", SUCCESSFUL)}
+    return {"ensemble": ens_id, "status": status.value}
+
+
+def _finish(r: EnsembleRecord, final: Path, out: Path, message: str, names: list[str],
+            best: dict[str, Any] | None) -> jobs.State:
+    """Publish the aggregate's ``out`` folder as ``final`` and mark the ensemble successful
+    (``Reason.FINISH``); an ensemble dismissed or finished meanwhile keeps its state."""
+    if not jobs.allowed(r.status, Reason.FINISH):
+        return r.status
+    if not final.exists():
+        os.rename(out, final)
+    r.transition(Reason.FINISH, finished=now_iso(), message=message, products=names)
+    if best is not None:
+        r.set(best=best)
+    return r.status

@@ -17,7 +17,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from engine.errors import ScenarioError
 from worker.ensembles import EnsembleSpec, create_ensemble
-from worker.store import SUCCESSFUL, JobStore, read_json
+from worker.jobs import SUCCESSFUL
+from worker.store import JobStore, read_json
 
 PRODUCTS = ["calibration.csv", "best.toml", "calibration.png", "calibration.json"]
 

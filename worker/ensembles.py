@@ -25,18 +25,23 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from engine.errors import ScenarioError
-from worker.store import (
+from worker import jobs
+from worker.jobs import (
     ACCEPTED,
     DISMISSED,
     FAILED,
     RUNNING,
     SUCCESSFUL,
     TERMINAL,
+    EnsembleRecord,
+    JobRecord,
+    Reason,
+    now_iso,
+)
+from worker.store import (
     JobStore,
     new_job_record,
-    now_iso,
     remove_tree,
-    reset_job,
     run_id_of,
     scoped_id,
     write_json_atomic,
@@ -280,16 +285,12 @@ def create_ensemble(store: JobStore, office: str, spec: EnsembleSpec, *, max_mem
             check(scn, base_dir)
 
     if existing is not None:  # rerun of a finished ensemble: reset it and its members in place
-        for i, mid in enumerate(existing["members"]):
+        for mid in existing["members"]:
             remove_tree(store.job_dir(mid) / "outputs")
-            store.update_job(mid, lambda r, i=i: reset_job(r, task_id=uuid.uuid4().hex))
+            store.change_job(mid, _rerun_member)
         remove_tree(store.ensemble_dir(ens_id) / "outputs")
-
-        def again(r: dict) -> None:
-            r.update(status=ACCEPTED, message="queued (rerun)", finished=None, products=[], error=None,
-                     created=now_iso())
-
-        return store.update_ensemble(ens_id, again), True
+        rec, _ = store.change_ensemble(ens_id, _rerun_ensemble)
+        return rec, True
 
     hashes = {k: v["sha256"] for k, v in base["inputs"].items()}
     member_ids = []
@@ -314,7 +315,7 @@ def create_ensemble(store: JobStore, office: str, spec: EnsembleSpec, *, max_mem
     t = now_iso()
     rec = {
         "id": ens_id, "office": office, "base_job": spec.base_job, "spec": spec.model_dump(mode="json"),
-        "seed": seed, "members": member_ids, "params": params, "status": ACCEPTED, "message": "queued",
+        "seed": seed, "members": member_ids, "params": params, "status": ACCEPTED.value, "message": "queued",
         "created": t, "updated": t, "finished": None, "products": [], "error": None,
         "fire_key": fire_key, **(extra or {}),
     }
@@ -325,6 +326,19 @@ def create_ensemble(store: JobStore, office: str, spec: EnsembleSpec, *, max_mem
     finally:
         remove_tree(stage)
     return rec, True
+
+
+def _rerun_member(r: JobRecord) -> None:
+    """A member of an ensemble run again: a finished one is reset (``Reason.RERUN``), one a lost
+    task left unfinished is queued again under a new task id (``Reason.REQUEUE``)."""
+    if jobs.allowed(r.status, Reason.RERUN):
+        jobs.rerun(r, task_id=uuid.uuid4().hex)
+    else:
+        jobs.requeue(r, uuid.uuid4().hex, "rerun of its ensemble")
+
+
+def _rerun_ensemble(r: EnsembleRecord) -> None:
+    r.transition(Reason.RERUN, message="queued (rerun)", finished=None, products=[], error=None, created=now_iso())
 
 
 def ensemble_view_state(store: JobStore, ens: dict) -> dict:

@@ -17,19 +17,12 @@ import traceback
 import uuid
 from collections.abc import Callable
 from datetime import datetime
+from pathlib import Path
 from typing import Any
 
-from worker.store import (
-    ACCEPTED,
-    DISMISSED,
-    FAILED,
-    RUNNING,
-    SUCCESSFUL,
-    TERMINAL,
-    JobStore,
-    now_iso,
-    remove_tree,
-)
+from worker import jobs
+from worker.jobs import DISMISSED, SUCCESSFUL, TERMINAL, JobRecord, Reason, now_iso
+from worker.store import JobStore, remove_tree
 
 log = logging.getLogger("runout.worker")
 
@@ -54,15 +47,8 @@ def result_of(rec: dict) -> dict:
 
 def mark_failed(store: JobStore, job_id: str, message: str, field: str | None = None,
                 type_: str = "internal_error") -> dict:
-    def fail(r: dict) -> None:
-        if r["status"] in TERMINAL:
-            return
-        r["status"] = FAILED
-        r["finished"] = now_iso()
-        r["message"] = message
-        r["error"] = {"field": field, "message": message, "type": type_}
-
-    rec = store.update_job(job_id, fail)
+    """Fail the job unless it finished (``worker.jobs.fail``); its attempts' folders are removed."""
+    rec, _ = store.change_job(job_id, lambda r: jobs.fail(r, message, field=field, type_=type_))
     store.clean_work(job_id)
     return result_of(rec)
 
@@ -115,32 +101,13 @@ def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: in
         return result_of(rec)
 
     token = uuid.uuid4().hex[:12]
-    claimed = {"ok": False, "over": False}
-
-    def claim(r: dict) -> None:
-        if r["status"] in TERMINAL:
-            return
-        if r["status"] == RUNNING and r.get("attempt_token") and store.heartbeat_age(job_id, r) < stale_after_s:
-            return  # another attempt is alive
-        r["attempts"] = int(r.get("attempts", 0)) + 1
-        if r["attempts"] > max_attempts:
-            claimed["over"] = True
-            return
-        claimed["ok"] = True
-        r["status"] = RUNNING
-        r["attempt_token"] = token
-        r["heartbeat"] = time.time()
-        r["worker"] = worker or f"pid-{os.getpid()}"
-        r["started"] = now_iso()
-        r["progress"] = 0.0
-        r["sim_time_s"] = 0.0
-        r["message"] = f"running on {r['worker']} (attempt {r['attempts']})"
-
-    rec = store.update_job(job_id, claim)
-    if claimed["over"]:
+    rec, claimed = store.change_job(job_id, lambda r: jobs.claim(
+        r, token=token, worker=worker or f"pid-{os.getpid()}", max_attempts=max_attempts, heartbeat=time.time(),
+        alive=lambda cur: store.heartbeat_age(job_id, cur) < stale_after_s))
+    if claimed is jobs.Claim.OVER:
         return mark_failed(store, job_id, f"the job's worker was lost {max_attempts} times; giving up",
                            type_="worker_lost")
-    if not claimed["ok"]:
+    if claimed is not jobs.Claim.CLAIMED:
         return result_of(rec)
 
     from engine import api
@@ -150,24 +117,14 @@ def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: in
     last = [0.0]
 
     def progress(fraction: float, sim_time: float, info: dict | None = None) -> None:
-        state = {"stop": False}
-
-        def upd(r: dict) -> dict | None:
-            if r["status"] in TERMINAL or r.get("attempt_token") != token:
-                state["stop"] = True
-                return None
-            r["progress"] = round(max(0.0, min(1.0, float(fraction))), 4)
-            r["sim_time_s"] = round(float(sim_time), 4)
-            return None
-
         t = time.monotonic()
         if t - last[0] >= 0.25 or fraction >= 1.0:
             last[0] = t
-            store.update_job(job_id, upd)
+            _, stop = store.change_job(job_id, lambda r: _record_progress(r, token, fraction, sim_time))
         else:
             cur = store.read_job(job_id) or {}
-            state["stop"] = cur.get("status") in TERMINAL or cur.get("attempt_token") != token
-        if state["stop"]:
+            stop = cur.get("status") in TERMINAL or cur.get("attempt_token") != token
+        if stop:
             raise api.Cancelled("job dismissed or taken over by another attempt")
         if on_progress is not None:
             try:
@@ -196,13 +153,7 @@ def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: in
         remove_tree(work)
         io_msg = f"I/O error, to be retried: {e}"
 
-        def back(r: dict) -> None:
-            if r["status"] == RUNNING and r.get("attempt_token") == token:
-                r["status"] = ACCEPTED
-                r["attempts"] = max(0, int(r.get("attempts", 1)) - 1)  # not a lost worker
-                r["message"] = io_msg
-
-        cur = store.update_job(job_id, back)
+        cur, _ = store.change_job(job_id, lambda r: jobs.release(r, token, io_msg))
         if cur["status"] in TERMINAL:
             return result_of(cur)
         raise
@@ -216,40 +167,38 @@ def execute_job(store: JobStore, job_id: str, worker: str = "", max_attempts: in
 
     run_s = time.monotonic() - t0
 
-    def finish(r: dict) -> None:
-        final = job_dir / "outputs"
-        if r["status"] in (DISMISSED, FAILED):
-            return
-        if not final.exists():
-            os.rename(out, final)
-        r["status"] = SUCCESSFUL
-        r["finished"] = now_iso()
-        r["progress"] = 1.0
-        r["sim_time_s"] = summary.get("sim_time_s", r.get("sim_time_s"))
-        r["message"] = "finished"
-        r["model"] = summary.get("model")
-        r["summary"] = {k: summary.get(k) for k in SUMMARY_KEYS if k in summary}
-        r["error"] = None
-        r["timings"] = {
-            "queued_s": _seconds_between(r.get("created"), r.get("started")),
-            "run_s": round(run_s, 3),
-            "engine_wall_s": summary.get("wall_s"),
-        }
-
-    rec = store.update_job(job_id, finish)
+    rec, _ = store.change_job(job_id, lambda r: _finish(r, job_dir / "outputs", out, summary, run_s))
     store.clean_work(job_id)
     log.info("job %s: %s in %.2f s", job_id, rec["status"], run_s)
     return result_of(rec)
 
 
+def _record_progress(r: JobRecord, token: str, fraction: float, sim_time: float) -> bool:
+    """Record the attempt ``token``'s progress; True when it should stop (the job was dismissed,
+    finished or taken over by another attempt), and then nothing is recorded."""
+    if r.status in TERMINAL or r.get("attempt_token") != token:
+        return True
+    r.set(progress=round(max(0.0, min(1.0, float(fraction))), 4), sim_time_s=round(float(sim_time), 4))
+    return False
+
+
+def _finish(r: JobRecord, final: Path, out: Path, summary: dict, run_s: float) -> bool:
+    """Publish the attempt's ``out`` folder as the job's ``final`` outputs and mark it successful
+    (``Reason.FINISH``); False when the job was dismissed, failed or finished meanwhile."""
+    if not jobs.allowed(r.status, Reason.FINISH):
+        return False
+    if not final.exists():
+        os.rename(out, final)
+    r.transition(
+        Reason.FINISH, finished=now_iso(), progress=1.0, sim_time_s=summary.get("sim_time_s", r.get("sim_time_s")),
+        message="finished", model=summary.get("model"),
+        summary={k: summary.get(k) for k in SUMMARY_KEYS if k in summary}, error=None,
+        timings={"queued_s": _seconds_between(r.get("created"), r.get("started")), "run_s": round(run_s, 3),
+                 "engine_wall_s": summary.get("wall_s")})
+    return True
+
+
 def dismiss_job(store: JobStore, job_id: str, message: str = "dismissed by request") -> dict[str, Any]:
     """Mark a job dismissed unless it already finished; a running attempt stops at its next progress call."""
-
-    def upd(r: dict) -> None:
-        if r["status"] in TERMINAL:
-            return
-        r["status"] = DISMISSED
-        r["finished"] = now_iso()
-        r["message"] = message
-
-    return store.update_job(job_id, upd)
+    rec, _ = store.change_job(job_id, lambda r: jobs.dismiss(r, message))
+    return rec

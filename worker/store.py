@@ -32,30 +32,22 @@ import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
-# Job states: the OGC API - Processes vocabulary.
-ACCEPTED = "accepted"
-RUNNING = "running"
-SUCCESSFUL = "successful"
-FAILED = "failed"
-DISMISSED = "dismissed"
-TERMINAL = frozenset({SUCCESSFUL, FAILED, DISMISSED})
+from worker.jobs import ACCEPTED, EnsembleRecord, JobRecord, Record, check_change, now_iso
+
+T = TypeVar("T")
+R = TypeVar("R", bound=Record)
 
 _ID = re.compile(r"^[0-9a-f]{8,64}$")
 
-Record = dict[str, Any]
+Stored = dict[str, Any]  # a record as read from its JSON file
 
 
 def is_id(value: str) -> bool:
     """True for a well-formed job/ensemble/schedule id (lower-case hex)."""
     return bool(_ID.match(value))
-
-
-def now_iso() -> str:
-    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -186,15 +178,16 @@ class JobStore:
         except FileNotFoundError:
             path.touch()
 
-    def heartbeat_age(self, job_id: str, rec: Record | None = None) -> float:
+    def heartbeat_age(self, job_id: str, rec: Stored | JobRecord | None = None) -> float:
         """Seconds since the running attempt last showed life (heartbeat file or claim)."""
         times = []
         try:
             times.append((self.job_dir(job_id) / ".heartbeat").stat().st_mtime)
         except FileNotFoundError:
             pass
-        if rec is not None and isinstance(rec.get("heartbeat"), (int, float)):
-            times.append(float(rec["heartbeat"]))
+        beat = rec.get("heartbeat") if rec is not None else None
+        if isinstance(beat, (int, float)):
+            times.append(float(beat))
         return time.time() - max(times) if times else float("inf")
 
     # ------------------------------------------------------------------ records
@@ -208,40 +201,72 @@ class JobStore:
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
 
-    def _update(self, folder: Path, name: str, fn: Callable[[Record], Record | None]) -> Record:
+    def _update(self, folder: Path, name: str, fn: Callable[[Stored], Stored | None]) -> Stored:
+        """Read-modify-write of a record under its lock; ``fn`` may not change the status
+        (status changes go through ``_change`` and ``worker.jobs``'s table)."""
         if not (folder / name).exists():
             raise KeyError(folder.name)
         with self._locked(folder):
             rec = read_json(folder / name)
             if rec is None:
                 raise KeyError(folder.name)
+            before = rec.get("status")
             new = fn(rec)
             if new is not None:
                 rec = new
+            if rec.get("status") != before:
+                raise ValueError(f"{folder.name}: the status goes from {before!r} to {rec.get('status')!r} outside "
+                                 "worker.jobs (change_job / change_ensemble)")
             rec["updated"] = now_iso()
             write_json_atomic(folder / name, rec)
             return rec
 
-    def read_job(self, job_id: str) -> Record | None:
+    def _change(self, folder: Path, name: str, kind: type[R], fn: Callable[[R], T]) -> tuple[Stored, T]:
+        """Read-modify-write of a record under its lock, typed: ``fn`` gets the record as ``kind``
+        (``worker.jobs``), changes it (its status only by ``transition``) and returns a result;
+        returns (the record as written, that result)."""
+        if not (folder / name).exists():
+            raise KeyError(folder.name)
+        with self._locked(folder):
+            raw = read_json(folder / name)
+            if raw is None:
+                raise KeyError(folder.name)
+            rec = kind.from_dict(raw)
+            result = fn(rec)
+            out = rec.to_dict()
+            check_change(raw.get("status"), out["status"])
+            out["updated"] = now_iso()
+            write_json_atomic(folder / name, out)
+            return out, result
+
+    def read_job(self, job_id: str) -> Stored | None:
         try:
             return read_json(self.job_dir(job_id) / self.JOB_FILE)
         except KeyError:
             return None
 
-    def update_job(self, job_id: str, fn: Callable[[Record], Record | None]) -> Record:
+    def update_job(self, job_id: str, fn: Callable[[Stored], Stored | None]) -> Stored:
         return self._update(self.job_dir(job_id), self.JOB_FILE, fn)
 
-    def read_ensemble(self, ens_id: str) -> Record | None:
+    def change_job(self, job_id: str, fn: Callable[[JobRecord], T]) -> tuple[Stored, T]:
+        """Change a job's record under its lock (``_change``); status changes by ``worker.jobs``."""
+        return self._change(self.job_dir(job_id), self.JOB_FILE, JobRecord, fn)
+
+    def read_ensemble(self, ens_id: str) -> Stored | None:
         try:
             return read_json(self.ensemble_dir(ens_id) / self.ENSEMBLE_FILE)
         except KeyError:
             return None
 
-    def update_ensemble(self, ens_id: str, fn: Callable[[Record], Record | None]) -> Record:
+    def update_ensemble(self, ens_id: str, fn: Callable[[Stored], Stored | None]) -> Stored:
         return self._update(self.ensemble_dir(ens_id), self.ENSEMBLE_FILE, fn)
 
-    def _list(self, folder: Path, name: str, office: str) -> list[Record]:
-        out = []
+    def change_ensemble(self, ens_id: str, fn: Callable[[EnsembleRecord], T]) -> tuple[Stored, T]:
+        """Change an ensemble's record under its lock (``_change``); status changes by ``worker.jobs``."""
+        return self._change(self.ensemble_dir(ens_id), self.ENSEMBLE_FILE, EnsembleRecord, fn)
+
+    def _list(self, folder: Path, name: str, office: str) -> list[Stored]:
+        out: list[Stored] = []
         if not folder.exists():
             return out
         for d in folder.iterdir():
@@ -253,7 +278,7 @@ class JobStore:
         out.sort(key=lambda r: (r.get("created", ""), r.get("id", "")), reverse=True)
         return out
 
-    def all_records(self, kind: str = "jobs") -> Iterator[Record]:
+    def all_records(self, kind: str = "jobs") -> Iterator[Stored]:
         """Every job (``kind = "jobs"``) or ensemble record of every office (the sweep)."""
         folder, name = (self.jobs, self.JOB_FILE) if kind == "jobs" else (self.ensembles, self.ENSEMBLE_FILE)
         if not folder.exists():
@@ -268,10 +293,10 @@ class JobStore:
             if rec is not None:
                 yield rec
 
-    def list_jobs(self, office: str) -> list[Record]:
+    def list_jobs(self, office: str) -> list[Stored]:
         return self._list(self.jobs, self.JOB_FILE, office)
 
-    def list_ensembles(self, office: str) -> list[Record]:
+    def list_ensembles(self, office: str) -> list[Stored]:
         return self._list(self.ensembles, self.ENSEMBLE_FILE, office)
 
     # ------------------------------------------------------------------ scenario of a job
@@ -308,14 +333,14 @@ def _pid_alive(pid: int) -> bool:
 
 
 def new_job_record(job_id: str, office: str, run_id: str, inputs: dict[str, dict],
-                   task_id: str, **extra: Any) -> Record:
+                   task_id: str, **extra: Any) -> Stored:
     """The record of a freshly accepted job."""
     t = now_iso()
-    rec: Record = {
+    rec: Stored = {
         "id": job_id,
         "office": office,
         "run_id": run_id,
-        "status": ACCEPTED,
+        "status": ACCEPTED.value,
         "message": "queued",
         "progress": 0.0,
         "sim_time_s": 0.0,
@@ -332,15 +357,6 @@ def new_job_record(job_id: str, office: str, run_id: str, inputs: dict[str, dict
         "ensemble": None,
     }
     rec.update(extra)
-    return rec
-
-
-def reset_job(rec: Record, task_id: str) -> Record:
-    """Reset a finished job for a rerun (its outputs are removed by the caller)."""
-    for k in ("started", "finished", "model", "error", "timings", "summary", "attempt_token", "worker", "heartbeat"):
-        rec.pop(k, None)
-    rec.update(status=ACCEPTED, message="queued (rerun)", progress=0.0, sim_time_s=0.0,
-               attempts=0, task_id=task_id, created=now_iso(), started=None, finished=None, error=None)
     return rec
 
 

@@ -24,10 +24,18 @@ import json
 import logging
 import time
 import uuid
+from collections.abc import Callable
 from datetime import datetime
-from typing import Any
+from functools import partial
+from typing import TYPE_CHECKING, Any
 
-from worker.store import ACCEPTED, RUNNING, TERMINAL, JobStore, now_iso
+from worker import jobs
+from worker.jobs import ACCEPTED, RUNNING, TERMINAL, JobRecord
+from worker.store import JobStore
+
+if TYPE_CHECKING:
+    from worker.dispatch import Dispatcher
+    from worker.settings import Settings
 
 log = logging.getLogger("runout.sweep")
 
@@ -57,31 +65,27 @@ def broker_task_ids(redis_client: Any, queue: str) -> set[str]:
     return ids
 
 
-def requeue(store: JobStore, dispatcher: Any, job_id: str, reason: str,
-            condition: Any = None) -> dict | None:
-    """Give job ``job_id`` a new task id and queue it, if ``condition(record)`` still holds
-    under the record's lock (default: not finished). Returns the record, or None if left."""
+def requeue(store: JobStore, dispatcher: Dispatcher, job_id: str, reason: str,
+            condition: Callable[[JobRecord], bool] | None = None) -> dict | None:
+    """Give job ``job_id`` a new task id and queue it (``worker.jobs.requeue``), if
+    ``condition(record)`` still holds under the record's lock (default: not finished).
+    Returns the record, or None if left."""
     task_id = uuid.uuid4().hex
-    done = {"ok": False}
 
-    def upd(r: dict) -> None:
-        if r["status"] in TERMINAL or (condition is not None and not condition(r)):
-            return
-        done["ok"] = True
-        if r["status"] == RUNNING:
-            r["attempt_token"] = None  # the lost attempt, if it still runs, stops at its next progress
-        r.update(status=ACCEPTED, task_id=task_id, queued=now_iso(), message=f"re-queued: {reason}")
-        r["requeues"] = int(r.get("requeues", 0)) + 1
+    def change(r: JobRecord) -> bool:
+        if condition is not None and not condition(r):
+            return False
+        return jobs.requeue(r, task_id, reason)
 
-    rec = store.update_job(job_id, upd)
-    if not done["ok"]:
+    rec, done = store.change_job(job_id, change)
+    if not done:
         return None
     dispatcher.submit_job(job_id, task_id)
     log.warning("job %s re-queued (%s)", job_id, reason)
     return rec
 
 
-def sweep(store: JobStore, dispatcher: Any, live_ids: set[str], settings: Any) -> dict[str, list[str]]:
+def sweep(store: JobStore, dispatcher: Dispatcher, live_ids: set[str], settings: Settings) -> dict[str, list[str]]:
     """One pass over the store (see the module); ``live_ids``: the broker's task ids."""
     out: dict[str, list[str]] = {"accepted": [], "running": [], "aggregate": []}
     grace, stale = settings.requeue_grace_s, settings.stale_after
@@ -93,14 +97,12 @@ def sweep(store: JobStore, dispatcher: Any, live_ids: set[str], settings: Any) -
             if st == ACCEPTED and rec.get("task_id") not in live_ids and \
                     _age(rec.get("queued") or rec.get("created")) > grace:
                 tid = rec.get("task_id")
-                if requeue(store, dispatcher, jid, "its task was not in the broker",
-                           lambda r, tid=tid: r["status"] == ACCEPTED and r.get("task_id") == tid):
+                if requeue(store, dispatcher, jid, "its task was not in the broker", _still_queued_as(tid)):
                     out["accepted"].append(jid)
             elif st == RUNNING and store.heartbeat_age(jid, rec) > stale:
                 tok = rec.get("attempt_token")
                 if requeue(store, dispatcher, jid, f"the worker {rec.get('worker')} stopped its heartbeat",
-                           lambda r, tok=tok, jid=jid: r["status"] == RUNNING and r.get("attempt_token") == tok
-                           and store.heartbeat_age(jid, r) > stale):
+                           _still_stale(store, jid, tok, stale)):
                     out["running"].append(jid)
         except (KeyError, OSError) as e:  # removed meanwhile, or an unreadable folder
             log.debug("sweep: job %s skipped: %s", jid, e)
@@ -112,7 +114,25 @@ def sweep(store: JobStore, dispatcher: Any, live_ids: set[str], settings: Any) -
         if members and all(m.get("status") in TERMINAL for m in members) and \
                 min(_age(m.get("updated")) for m in members) > grace:
             agg = dispatcher.submit_aggregate(ens["id"])
-            store.update_ensemble(ens["id"], lambda r, agg=agg: r.update(aggregate_task=agg))  # and its time
+            store.update_ensemble(ens["id"], partial(_set_aggregate, task_id=agg))  # and its time
             out["aggregate"].append(ens["id"])
             log.warning("ensemble %s: members finished without an aggregate; aggregate sent again", ens["id"])
     return out
+
+
+def _still_queued_as(task_id: str | None) -> Callable[[JobRecord], bool]:
+    """The condition of re-queueing an accepted job: still accepted under the task id seen."""
+    def cond(r: JobRecord) -> bool:
+        return r.status == ACCEPTED and r.task_id == task_id
+    return cond
+
+
+def _still_stale(store: JobStore, job_id: str, token: str | None, stale: float) -> Callable[[JobRecord], bool]:
+    """The condition of re-queueing a running job: the same attempt, its heartbeat still stale."""
+    def cond(r: JobRecord) -> bool:
+        return r.status == RUNNING and r.attempt_token == token and store.heartbeat_age(job_id, r) > stale
+    return cond
+
+
+def _set_aggregate(rec: dict[str, Any], task_id: str) -> None:
+    rec["aggregate_task"] = task_id

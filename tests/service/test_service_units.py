@@ -157,7 +157,7 @@ def test_dismissed_job_is_not_run(tmp_path):
 def test_lost_worker_attempts_are_capped(tmp_path):
     store = JobStore(tmp_path)
     jid = make_job(store, tmp_path)
-    store.update_job(jid, lambda r: r.update(attempts=3, status="running"))
+    _age_record(store, jid, attempts=3, status="running")
     assert execute_job(store, jid, max_attempts=3)["status"] == "failed"
     assert store.read_job(jid)["error"]["type"] == "worker_lost"
 
@@ -431,7 +431,11 @@ class _Sent:
 
 
 def _age_record(store, jid, **fields):
-    store.update_job(jid, lambda r: r.update(fields))
+    """Set up a record by hand (a state the store's own changes would reach only through
+    worker.jobs's transitions): written directly, not through ``update_job``."""
+    rec = store.read_job(jid)
+    rec.update(fields)
+    write_json_atomic(store.job_dir(jid) / "job.json", rec)
 
 
 def test_sweep_requeues_lost_tasks_and_dead_workers_only(tmp_path):
