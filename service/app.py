@@ -8,7 +8,7 @@ from __future__ import annotations
 import logging
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
@@ -20,6 +20,10 @@ from service.ratelimit import RateLimiter
 from worker.settings import Settings, no_network
 from worker.store import JobStore
 
+if TYPE_CHECKING:
+    from worker.dispatch import Dispatcher
+    from worker.schedules import ScheduleStore
+
 log = logging.getLogger("runout.api")
 VERSION = "1.0.0"
 
@@ -29,8 +33,8 @@ class Context:
     settings: Settings
     store: JobStore
     keys: KeyRing
-    dispatcher: Any
-    schedules: Any
+    dispatcher: Dispatcher
+    schedules: ScheduleStore
     limiter: RateLimiter
 
 
@@ -92,7 +96,7 @@ class _TooLarge(Exception):
     pass
 
 
-def _components(settings: Settings, store: JobStore) -> tuple[Any, Any]:
+def _components(settings: Settings, store: JobStore) -> tuple[Dispatcher, ScheduleStore]:
     if settings.local:
         from worker.local import LocalDispatcher
         from worker.schedules import FileScheduleStore
@@ -109,7 +113,8 @@ def _components(settings: Settings, store: JobStore) -> tuple[Any, Any]:
     return CeleryDispatcher(make_celery(settings), settings.queue), FileScheduleStore(store.root)
 
 
-def create_app(settings: Settings | None = None, dispatcher: Any = None, schedules: Any = None) -> FastAPI:
+def create_app(settings: Settings | None = None, dispatcher: Dispatcher | None = None,
+               schedules: ScheduleStore | None = None) -> FastAPI:
     """Build the API. ``dispatcher``/``schedules`` default to Celery + Redis (or local threads)."""
     settings = settings or Settings()
     settings.check_startup()  # a visibility timeout below the longest run: refuse to start

@@ -7,6 +7,7 @@ the multipart part, query parameter or dotted scenario key at fault.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -99,7 +100,7 @@ def from_domain(exc: RunoutError, prefix: str | None = None) -> ApiError:
     return ApiError(exc.message, field=field or prefix, status=status, type_=type_)
 
 
-def _loc_field(loc: tuple | list) -> str:
+def _loc_field(loc: Sequence[Any]) -> str:
     parts = [str(p) for p in loc]
     if parts and parts[0] in ("body", "query", "path", "header", "form", "cookie"):
         parts = parts[1:]

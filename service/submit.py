@@ -18,7 +18,7 @@ import math
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from engine.errors import RunoutError
 from service.errors import (
@@ -40,6 +40,9 @@ from worker.store import (
     scoped_id,
     write_json_atomic,
 )
+
+if TYPE_CHECKING:
+    from worker.dispatch import Dispatcher
 
 log = logging.getLogger("runout.api")
 
@@ -169,8 +172,9 @@ def _release_geojson(path: Path, scenario: dict) -> None:
                          for t in th):
             raise Unprocessable("give release.thickness in the scenario or a numeric 'thickness' property on every feature",
                                 field="release.thickness")
-        if len(set(th)) == 1:
-            rel["thickness"] = float(th[0])
+        values = [float(t) for t in th if isinstance(t, (int, float))]  # all of them, checked above
+        if len(set(values)) == 1:
+            rel["thickness"] = values[0]
 
 
 def _engine(fn: Any, *args: Any) -> Any:
@@ -261,7 +265,7 @@ def canonical(scn: Any) -> str:
     return fn(scn)
 
 
-def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str, uploads: list[Upload],
+def accept_job(settings: Settings, store: JobStore, dispatcher: Dispatcher, office: str, uploads: list[Upload],
                scenario_text: str, rerun: bool = False) -> tuple[dict, bool]:
     """Validate, store and queue a job. Returns (record, queued now)."""
     from engine.config import load_scenario
@@ -319,7 +323,7 @@ def accept_job(settings: Settings, store: JobStore, dispatcher: Any, office: str
     return rec, True
 
 
-def _stuck(store: JobStore, dispatcher: Any, rec: dict, settings: Settings | None) -> bool:
+def _stuck(store: JobStore, dispatcher: Dispatcher, rec: dict, settings: Settings | None) -> bool:
     """An unfinished job no task or worker is working on (its task left the broker, or its
     worker's heartbeat stopped)."""
     stale = settings.stale_after if settings is not None else 35.0
@@ -336,7 +340,7 @@ def _stuck(store: JobStore, dispatcher: Any, rec: dict, settings: Settings | Non
     return False
 
 
-def _existing(store: JobStore, dispatcher: Any, rec: dict, rerun: bool,
+def _existing(store: JobStore, dispatcher: Dispatcher, rec: dict, rerun: bool,
               settings: Settings | None = None) -> tuple[dict, bool]:
     if not rerun:
         return rec, False

@@ -10,6 +10,7 @@ and creates them as an ensemble with explicit ``points`` and a ``calibration`` r
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -62,7 +63,8 @@ def _varies(spec: CalibrationSpec):
 
 
 def create_calibration(store: JobStore, office: str, spec: CalibrationSpec, *, max_members: int,
-                       max_end_time_s: float | None = None, check=None) -> tuple[dict, bool]:
+                       max_end_time_s: float | None = None,
+                       check: Callable[[Any, Any], object] | None = None) -> tuple[dict, bool]:
     """Check, sample and create the calibration's members; returns (record, needs_launch)."""
     from engine.calibrate import check_vary, sample
 

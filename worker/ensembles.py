@@ -255,7 +255,7 @@ def ensemble_id_of(office: str, base_run_id: str, spec: EnsembleSpec, fire_key: 
 def create_ensemble(store: JobStore, office: str, spec: EnsembleSpec, *, max_members: int,
                     max_end_time_s: float | None = None, max_frames: int | None = None,
                     fire_key: str | None = None,
-                    rerun: bool = False, check: Callable[[Any, Any], None] | None = None,
+                    rerun: bool = False, check: Callable[[Any, Any], object] | None = None,
                     extra: dict | None = None) -> tuple[dict, bool]:
     """Create (or find) an ensemble and its member jobs; returns (record, needs_launch).
 

@@ -10,9 +10,13 @@ import logging
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor, wait
+from typing import TYPE_CHECKING
 
 from worker.settings import Settings
 from worker.store import JobStore
+
+if TYPE_CHECKING:
+    from worker.schedules import ScheduleStore
 
 log = logging.getLogger("runout.local")
 
@@ -63,6 +67,13 @@ class LocalDispatcher:
         threading.Thread(target=finish, name=f"runout-agg-{ens_id[:8]}", daemon=True).start()
         return ens_id
 
+    def submit_aggregate(self, ens_id: str) -> str:
+        """The aggregate alone (the sweep's, when an ensemble's members finished without it)."""
+        from worker.aggregate import aggregate_ensemble
+
+        self.futures[ens_id] = self.pool.submit(aggregate_ensemble, self.store, ens_id)
+        return ens_id
+
     def revoke(self, task_id: str) -> None:
         f = self.futures.get(task_id)
         if f is not None:
@@ -71,7 +82,7 @@ class LocalDispatcher:
     def workers(self) -> int:
         return self.settings.local_workers
 
-    def start_ticker(self, schedules, tick_s: float) -> None:
+    def start_ticker(self, schedules: ScheduleStore, tick_s: float) -> None:
         from worker.schedules import tick
 
         def loop() -> None:

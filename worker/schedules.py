@@ -14,12 +14,17 @@ import logging
 import os
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from croniter import croniter
 
 from engine.errors import ScenarioError
-from worker.store import now_iso, read_json, write_json_atomic
+from worker.jobs import now_iso
+from worker.store import JobStore, read_json, write_json_atomic
+
+if TYPE_CHECKING:
+    from worker.dispatch import Dispatcher
+    from worker.settings import Settings
 
 log = logging.getLogger("runout.schedules")
 
@@ -58,6 +63,8 @@ def from_iso(s: str) -> datetime:
 
 
 class ScheduleStore(Protocol):
+    """Where schedules are kept: ``FileScheduleStore`` (the API, the tick, ``serve --local``)."""
+
     def list_all(self) -> list[dict]: ...
     def get(self, sid: str) -> dict | None: ...
     def create(self, rec: dict) -> None: ...
@@ -121,7 +128,7 @@ class FileScheduleStore:
         return True
 
 
-def tick(store: Any, schedules: ScheduleStore, dispatcher: Any, settings: Any,
+def tick(store: JobStore, schedules: ScheduleStore, dispatcher: Dispatcher, settings: Settings,
          now: datetime | None = None) -> list[str]:
     """Fire every due schedule once; returns the ids of the ensembles launched."""
     from worker.ensembles import EnsembleSpec, create_ensemble
@@ -157,11 +164,13 @@ def tick(store: Any, schedules: ScheduleStore, dispatcher: Any, settings: Any,
     return launched
 
 
-def launch_ensemble(store: Any, dispatcher: Any, ens: dict) -> dict:
+def launch_ensemble(store: JobStore, dispatcher: Dispatcher, ens: dict) -> dict:
     """Queue an ensemble's members and aggregate; record the task ids."""
     members = {}
     for mid in ens["members"]:
         rec = store.read_job(mid)
+        if rec is None:
+            raise KeyError(f"member {mid} of ensemble {ens['id']} is not in the store")
         members[mid] = rec["task_id"]
     agg = dispatcher.submit_ensemble(ens["id"], members)
 
