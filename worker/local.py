@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 from typing import TYPE_CHECKING
 
+from worker.retry import retry_io
 from worker.settings import Settings
 from worker.store import JobStore
 
@@ -33,18 +33,16 @@ class LocalDispatcher:
     def _run(self, job_id: str) -> dict:
         from worker.execute import JobMissing, execute_job, mark_failed
 
-        for attempt in range(self.settings.io_retries + 1):
-            try:
-                return execute_job(self.store, job_id, worker="local", max_attempts=self.settings.max_attempts,
-                                   heartbeat_s=self.settings.heartbeat_s, stale_after_s=self.settings.stale_after)
-            except JobMissing as e:  # removed meanwhile: nothing to run
-                log.warning("%s", e)
-                return {"job": job_id, "status": "missing"}
-            except OSError as e:
-                if attempt == self.settings.io_retries:
-                    return mark_failed(self.store, job_id, f"I/O error: {e}", type_="io_error")
-                time.sleep(min(30.0, 2.0**attempt))
-        return {"job": job_id, "status": "failed"}
+        def once() -> dict:
+            return execute_job(self.store, job_id, worker="local", max_attempts=self.settings.max_attempts,
+                               heartbeat_s=self.settings.heartbeat_s, stale_after_s=self.settings.stale_after)
+
+        try:
+            return retry_io(once, self.settings.io_retries,
+                            lambda e: mark_failed(self.store, job_id, f"I/O error: {e}", type_="io_error"))
+        except JobMissing as e:  # removed meanwhile: nothing to run
+            log.warning("%s", e)
+            return {"job": job_id, "status": "missing"}
 
     def submit_job(self, job_id: str, task_id: str) -> str:
         self.futures[task_id] = self.pool.submit(self._run, job_id)

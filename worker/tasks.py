@@ -5,7 +5,7 @@ middle of a job leaves the message unacknowledged; Redis delivers it again after
 timeout), ``prefetch_multiplier = 1``; the store is the record of the jobs and every worker runs
 the re-queue sweep (``worker.sweep``) at start and every ``RUNOUT_SWEEP_S``, which also covers a
 Redis restart that lost the queue. Domain errors fail the job without retry; ``OSError`` is
-retried with backoff (``RUNOUT_IO_RETRIES``); a job missing from the worker's store is retried
+retried with backoff (``RUNOUT_IO_RETRIES``, ``worker.retry.backoff_s``); a job missing from the worker's store is retried
 (``RUNOUT_MISSING_RETRIES``), then left to the sweep of a worker that sees it.
 """
 
@@ -20,6 +20,7 @@ from celery.signals import worker_init, worker_process_init, worker_ready, worke
 from celery.worker.control import inspect_command
 
 from worker.app import TASK_AGGREGATE, TASK_RUN_JOB, TASK_RUN_MEMBER, TASK_TICK, app, settings_of
+from worker.retry import backoff_s
 from worker.store import JobStore
 
 log = logging.getLogger("runout.worker")
@@ -133,7 +134,7 @@ def _run(task: Any, job_id: str) -> dict:
         if task.request.retries < s.missing_retries:
             log.warning("job %s: not in this worker's store %s, retry %d of %d", job_id, store.root,
                         task.request.retries + 1, s.missing_retries)
-            raise task.retry(exc=e, countdown=min(30, 2 ** task.request.retries)) from e
+            raise task.retry(exc=e, countdown=backoff_s(task.request.retries)) from e
         log.error("job %s: not in this worker's job store %s (RUNOUT_JOB_STORE, store id %s) after %d retries; "
                   "left to the sweep of a worker that sees it", job_id, store.root, store.store_id(),
                   s.missing_retries)
@@ -141,7 +142,7 @@ def _run(task: Any, job_id: str) -> dict:
     except OSError as e:
         if task.request.retries < s.io_retries:
             log.warning("job %s: I/O error, retry %d: %s", job_id, task.request.retries + 1, e)
-            raise task.retry(exc=e, countdown=min(60, 2 ** task.request.retries)) from e
+            raise task.retry(exc=e, countdown=backoff_s(task.request.retries)) from e
         return mark_failed(store, job_id, f"I/O error after {s.io_retries} retries: {e}", type_="io_error")
 
 
@@ -167,7 +168,7 @@ def aggregate(self: Any, ens_id: str) -> dict:
         return aggregate_ensemble(JobStore(s.job_store), ens_id)
     except OSError as e:
         if self.request.retries < s.io_retries:
-            raise self.retry(exc=e, countdown=min(60, 2 ** self.request.retries)) from e
+            raise self.retry(exc=e, countdown=backoff_s(self.request.retries)) from e
         raise
 
 
