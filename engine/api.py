@@ -35,8 +35,10 @@ __all__ = ["Cancelled", "inspect", "run", "prepare", "load_scenario", "canonical
 
 raster_header = io.raster_header  # a raster's size, bands and blocks from its header (limits before reading)
 
-PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
-            "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
+# every run writes these (in the order the API lists them: service/views.py run_products)
+PRODUCTS = ["deposit_depth.tif", "max_depth.tif", "max_speed.tif", "max_pore_pressure.tif", "final_pore_pressure.tif",
+            "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "summary.json", "timeseries.csv", "snapshots.nc",
+            "quicklook.png"]
 # written besides where the scenario has an [observed] event
 OBSERVED_PRODUCTS = ["scores.json"]
 

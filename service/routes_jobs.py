@@ -12,7 +12,7 @@ from service.auth import office_of
 from service.errors import Conflict, NotFound
 from service.ratelimit import rate_limited
 from service.submit import Upload, accept_job
-from service.views import PRODUCTS, job_view, media_type
+from service.views import job_view, media_type, run_products
 from worker.jobs import SUCCESSFUL, TERMINAL
 from worker.store import is_id
 
@@ -120,10 +120,10 @@ def list_results(request: Request, job_id: str, office: Office) -> dict:
     rec = own_job(request, job_id, office)
     out = _outputs(request, rec)
     names = sorted(p.name for p in out.iterdir() if p.is_file() and not p.name.startswith("."))
-    order = {n: i for i, n in enumerate(PRODUCTS)}
+    order = {n: i for i, n in enumerate(run_products())}
     names.sort(key=lambda n: (order.get(n, len(order)), n))
     return {"id": job_id, "products": [
-        {"name": n, "href": f"/v1/jobs/{job_id}/results/{n}", "type": media_type(n), "bytes": (out / n).stat().st_size}
+        {"name": n, "href": f"/v1/jobs/{job_id}/results/{n}", "type": media_type(n, cog=True), "bytes": (out / n).stat().st_size}
         for n in names]}
 
 
@@ -132,5 +132,5 @@ def get_result(request: Request, job_id: str, name: str, office: Office) -> File
     rec = own_job(request, job_id, office)
     out = _outputs(request, rec)
     if not _NAME.match(name) or not (out / name).is_file():
-        raise NotFound(f"no product {name}; known: {', '.join(PRODUCTS)}", field="name")
-    return FileResponse(out / name, media_type=media_type(name), filename=name)
+        raise NotFound(f"no product {name}; known: {', '.join(run_products())}", field="name")
+    return FileResponse(out / name, media_type=media_type(name, cog=True), filename=name)

@@ -2,34 +2,33 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
-PRODUCTS = {
-    "deposit_depth.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
-    "max_depth.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
-    "max_speed.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
-    "max_pore_pressure.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
-    "final_pore_pressure.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
-    "erosion_depth.tif": "image/tiff; application=geotiff; profile=cloud-optimized",
-    "summary.json": "application/json",
-    "timeseries.csv": "text/csv",
-    "snapshots.nc": "application/x-netcdf",
-    "quicklook.png": "image/png",
-    "scores.json": "application/json",
-}
+COG = "image/tiff; application=geotiff; profile=cloud-optimized"
+GEOTIFF = "image/tiff; application=geotiff"
+# media type by suffix; a ``.tif`` is a COG (job products) or a plain GeoTIFF (ensemble products)
+SUFFIX_TYPES = {".json": "application/json", ".csv": "text/csv", ".nc": "application/x-netcdf",
+                ".png": "image/png", ".toml": "application/toml"}
 
 
-def media_type(name: str) -> str:
-    if name in PRODUCTS:
-        return PRODUCTS[name]
-    if name.endswith(".tif"):
-        return "image/tiff; application=geotiff"
-    if name.endswith(".json"):
-        return "application/json"
-    for ext, t in ((".csv", "text/csv"), (".png", "image/png"), (".toml", "application/toml")):
-        if name.endswith(ext):
-            return t
-    return "application/octet-stream"
+def media_type(name: str, cog: bool = False) -> str:
+    """The media type of a product by its suffix. ``cog``: a job's raster, written as a COG by the
+    engine (``engine/io.py`` ``write_geotiff``); an ensemble's rasters are plain GeoTIFFs
+    (``worker/aggregate.py``)."""
+    suffix = name[name.rfind("."):] if "." in name else ""
+    if suffix == ".tif":
+        return COG if cog else GEOTIFF
+    return SUFFIX_TYPES.get(suffix, "application/octet-stream")
+
+
+@functools.cache
+def run_products() -> tuple[str, ...]:
+    """The products a run writes, in the engine's order: ``engine/api.py``'s ``PRODUCTS`` and,
+    with an observed event, ``OBSERVED_PRODUCTS`` (imported on first use: it loads the engine)."""
+    from engine.api import OBSERVED_PRODUCTS, PRODUCTS
+
+    return (*PRODUCTS, *OBSERVED_PRODUCTS)
 
 
 def job_view(rec: dict) -> dict[str, Any]:

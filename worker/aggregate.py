@@ -31,12 +31,29 @@ def _fmt(v: float) -> str:
     return f"{v:g}"
 
 
+# the ensemble's products (the module docstring); a calibration adds worker/calibrations.py PRODUCTS
+SUMMARY = "ensemble_summary.json"
+
+
+def depth_exceedance_name(t: float) -> str:
+    return f"exceedance_depth_{_fmt(t)}m.tif"
+
+
+def speed_exceedance_name(t: float) -> str:
+    return f"exceedance_speed_{_fmt(t)}ms.tif"
+
+
+def depth_percentile_name(q: float) -> str:
+    return f"max_depth_p{_fmt(q)}.tif"
+
+
 def product_names(spec: dict) -> list[str]:
+    """The products of an ensemble with ``spec`` (its stored ``spec``), in the order listed."""
     th = spec.get("thresholds", {})
-    names = [f"exceedance_depth_{_fmt(t)}m.tif" for t in th.get("depth", [])]
-    names += [f"exceedance_speed_{_fmt(t)}ms.tif" for t in th.get("speed", [])]
-    names += [f"max_depth_p{_fmt(q)}.tif" for q in spec.get("percentiles", [])]
-    return names + ["ensemble_summary.json"]
+    names = [depth_exceedance_name(t) for t in th.get("depth", [])]
+    names += [speed_exceedance_name(t) for t in th.get("speed", [])]
+    names += [depth_percentile_name(q) for q in spec.get("percentiles", [])]
+    return names + [SUMMARY]
 
 
 def _read_stack(store: JobStore, ids: list[str], name: str):
@@ -86,14 +103,14 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
                 dst.write(arr.astype("float32"), 1)
 
         for t in spec["thresholds"]["depth"]:
-            write(f"exceedance_depth_{_fmt(t)}m.tif", (depth > t).mean(axis=0))
+            write(depth_exceedance_name(t), (depth > t).mean(axis=0))
         for t in spec["thresholds"]["speed"]:
-            write(f"exceedance_speed_{_fmt(t)}ms.tif", (speed > t).mean(axis=0))
+            write(speed_exceedance_name(t), (speed > t).mean(axis=0))
         qs = spec["percentiles"]
         if qs:
             pct = np.percentile(depth, qs, axis=0)
             for q, arr in zip(qs, pct, strict=True):
-                write(f"max_depth_p{_fmt(q)}.tif", arr)
+                write(depth_percentile_name(q), arr)
 
         summaries = {m: read_json(store.job_dir(m) / "outputs" / "summary.json") or {} for m in ok}
         stats = {}
@@ -109,7 +126,7 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
             "thresholds": spec["thresholds"], "percentiles": qs, "stats": stats,
             "exceedance": "fraction of successful members with max value > threshold",
         }
-        with open(out / "ensemble_summary.json", "w") as f:
+        with open(out / SUMMARY, "w") as f:
             json.dump(summary, f, indent=1)
         names = product_names(spec)
         if ens.get("calibration"):
