@@ -21,11 +21,14 @@ fail      accepted, running -> failed     ``worker/execute.py`` ``mark_failed``;
                                           ``worker/aggregate.py`` (no member succeeded)
 release   running -> accepted             ``worker/execute.py``: an I/O error, the task retries
 requeue   accepted, running -> accepted   ``worker/sweep.py`` ``requeue`` (the sweep, and
-                                          ``rerun=true`` on a stuck job in ``service/submit.py``)
+                                          ``rerun=true`` on a stuck job in ``service/submit.py``);
+                                          ``worker/ensembles.py`` (an unfinished member of a
+                                          finished ensemble run again)
 dismiss   accepted, running -> dismissed  ``worker/execute.py`` ``dismiss_job``;
                                           ``service/routes_ensembles.py`` (an ensemble)
 rerun     successful, failed, dismissed   ``service/submit.py`` (``rerun=true``),
-          -> accepted                     ``worker/ensembles.py`` (a finished ensemble again)
+          -> accepted                     ``worker/ensembles.py`` (a finished ensemble and its
+                                          finished members again)
 ========  ==============================  =====================================================
 
 A new record is ``accepted`` (``worker/store.py`` ``new_job_record``, ``worker/ensembles.py``).
@@ -137,7 +140,7 @@ class Record(BaseModel):
     created: str | None = None
     updated: str | None = None
     finished: str | None = None
-    error: dict[str, Any] | None = None
+    error: dict[str, Any] | str | None = None  # {field, message, type}; a string read as it is
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Self:

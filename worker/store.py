@@ -16,7 +16,9 @@ The store, not Redis, is the record of every job: a job is ``accepted`` here bef
 queued, and ``worker.sweep`` re-queues jobs whose task or worker was lost.
 
 Read-modify-write of a record holds an exclusive ``flock`` on a lock file next to it, so the
-API (cancel) and a worker (progress) never lose each other's update.
+API (cancel) and a worker (progress) never lose each other's update. A record's ``status``
+changes only through ``change_job`` / ``change_ensemble`` and the transition table of
+``worker/jobs.py``.
 """
 
 from __future__ import annotations

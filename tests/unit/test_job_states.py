@@ -282,3 +282,11 @@ def test_sweep_requeues_a_dead_attempt_through_the_table(tmp_path, spy):
     assert out["running"] == [jid] and spy == [("running", "requeue", "accepted")]
     rec = store.read_job(jid)
     assert rec["attempt_token"] is None and rec["task_id"] == sent.jobs[0][1] and rec["requeues"] == 1
+
+
+def test_a_record_with_a_string_error_is_read_and_kept():
+    raw = {"id": "ab" * 16, "status": "failed", "error": "an older record's message"}
+    rec = JobRecord.from_dict(raw)
+    assert rec.to_dict() == raw
+    rec.transition(Reason.RERUN)
+    assert rec.to_dict()["status"] == "accepted"
