@@ -16,15 +16,9 @@ from engine import io
 from engine.assemble import basal_stress, prepare_integrator
 from engine.config import Scenario
 from engine.outputs import Recorder
+from engine.product_names import OBSERVED_PRODUCTS, PRODUCTS  # noqa: F401 - the names of what this writes
 from engine.scene import Scene
 from engine.solver import STOP_REASONS
-
-PRODUCTS = ["summary.json", "max_depth.tif", "deposit_depth.tif", "max_speed.tif", "max_pore_pressure.tif",
-            "final_pore_pressure.tif", "max_p_rel.tif", "final_p_rel.tif", "erosion_depth.tif", "timeseries.csv", "snapshots.nc", "quicklook.png"]
-
-
-# written besides where the scenario has an [observed] event
-OBSERVED_PRODUCTS = ["scores.json"]
 
 
 def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) -> dict:

@@ -17,17 +17,12 @@ import json
 import logging
 import os
 import uuid
+from pathlib import Path
+from typing import Any
 
-from worker.store import (
-    DISMISSED,
-    FAILED,
-    SUCCESSFUL,
-    TERMINAL,
-    JobStore,
-    now_iso,
-    read_json,
-    remove_tree,
-)
+from worker import jobs
+from worker.jobs import SUCCESSFUL, TERMINAL, EnsembleRecord, Reason, now_iso
+from worker.store import JobStore, read_json, remove_tree
 
 log = logging.getLogger("runout.worker")
 
@@ -36,12 +31,29 @@ def _fmt(v: float) -> str:
     return f"{v:g}"
 
 
+# the ensemble's products (the module docstring); a calibration adds worker/calibrations.py PRODUCTS
+SUMMARY = "ensemble_summary.json"
+
+
+def depth_exceedance_name(t: float) -> str:
+    return f"exceedance_depth_{_fmt(t)}m.tif"
+
+
+def speed_exceedance_name(t: float) -> str:
+    return f"exceedance_speed_{_fmt(t)}ms.tif"
+
+
+def depth_percentile_name(q: float) -> str:
+    return f"max_depth_p{_fmt(q)}.tif"
+
+
 def product_names(spec: dict) -> list[str]:
+    """The products of an ensemble with ``spec`` (its stored ``spec``), in the order listed."""
     th = spec.get("thresholds", {})
-    names = [f"exceedance_depth_{_fmt(t)}m.tif" for t in th.get("depth", [])]
-    names += [f"exceedance_speed_{_fmt(t)}ms.tif" for t in th.get("speed", [])]
-    names += [f"max_depth_p{_fmt(q)}.tif" for q in spec.get("percentiles", [])]
-    return names + ["ensemble_summary.json"]
+    names = [depth_exceedance_name(t) for t in th.get("depth", [])]
+    names += [speed_exceedance_name(t) for t in th.get("speed", [])]
+    names += [depth_percentile_name(q) for q in spec.get("percentiles", [])]
+    return names + [SUMMARY]
 
 
 def _read_stack(store: JobStore, ids: list[str], name: str):
@@ -72,11 +84,9 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
     states = {m: (store.read_job(m) or {}).get("status") for m in ens["members"]}
     ok = [m for m in ens["members"] if states[m] == SUCCESSFUL]
     if not ok:
-        def fail(r: dict) -> None:
-            if r["status"] not in TERMINAL:
-                r.update(status=FAILED, finished=now_iso(), message="no member succeeded",
-                         error={"field": "members", "message": "no member succeeded", "type": "ensemble_failed"})
-        return {"ensemble": ens_id, "status": store.update_ensemble(ens_id, fail)["status"]}
+        rec, _ = store.change_ensemble(ens_id, lambda r: jobs.fail(r, "no member succeeded", field="members",
+                                                                   type_="ensemble_failed"))
+        return {"ensemble": ens_id, "status": rec["status"]}
 
     spec = ens["spec"]
     work = ens_dir / f".work-{uuid.uuid4().hex[:12]}"
@@ -92,14 +102,14 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
             write_cog(out / name, arr, crs, transform)
 
         for t in spec["thresholds"]["depth"]:
-            write(f"exceedance_depth_{_fmt(t)}m.tif", (depth > t).mean(axis=0))
+            write(depth_exceedance_name(t), (depth > t).mean(axis=0))
         for t in spec["thresholds"]["speed"]:
-            write(f"exceedance_speed_{_fmt(t)}ms.tif", (speed > t).mean(axis=0))
+            write(speed_exceedance_name(t), (speed > t).mean(axis=0))
         qs = spec["percentiles"]
         if qs:
             pct = np.percentile(depth, qs, axis=0)
             for q, arr in zip(qs, pct, strict=True):
-                write(f"max_depth_p{_fmt(q)}.tif", arr)
+                write(depth_percentile_name(q), arr)
 
         summaries = {m: read_json(store.job_dir(m) / "outputs" / "summary.json") or {} for m in ok}
         stats = {}
@@ -115,7 +125,7 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
             "thresholds": spec["thresholds"], "percentiles": qs, "stats": stats,
             "exceedance": "fraction of successful members with max value > threshold",
         }
-        with open(out / "ensemble_summary.json", "w") as f:
+        with open(out / SUMMARY, "w") as f:
             json.dump(summary, f, indent=1)
         names = product_names(spec)
         if ens.get("calibration"):
@@ -124,22 +134,24 @@ def aggregate_ensemble(store: JobStore, ens_id: str) -> dict:
             best = write_calibration(store, ens, out)
             names += [n for n in PRODUCTS if (out / n).exists()]
 
-        result: dict = {}
-
-        def finish(r: dict) -> None:
-            if r["status"] == DISMISSED:
-                result["status"] = DISMISSED
-                return
-            final = ens_dir / "outputs"
-            if not final.exists():
-                os.rename(out, final)
-            r.update(status=SUCCESSFUL, finished=now_iso(), message=f"{len(ok)} of {len(ens['members'])} members successful",
-                     products=names)
-            if ens.get("calibration"):
-                r["best"] = {k: best.get(k) for k in ("member", "parameters", "objective")}
-            result["status"] = SUCCESSFUL
-
-        store.update_ensemble(ens_id, finish)
+        message = f"{len(ok)} of {len(ens['members'])} members successful"
+        best_of = {k: best.get(k) for k in ("member", "parameters", "objective")} if ens.get("calibration") else None
+        _, status = store.change_ensemble(ens_id, lambda r: _finish(r, ens_dir / "outputs", out, message, names,
+                                                                    best_of))
     finally:
         remove_tree(work)
-    return {"ensemble": ens_id, "status": result.get("status", SUCCESSFUL)}
+    return {"ensemble": ens_id, "status": status.value}
+
+
+def _finish(r: EnsembleRecord, final: Path, out: Path, message: str, names: list[str],
+            best: dict[str, Any] | None) -> jobs.State:
+    """Publish the aggregate's ``out`` folder as ``final`` and mark the ensemble successful
+    (``Reason.FINISH``); an ensemble dismissed or finished meanwhile keeps its state."""
+    if not jobs.allowed(r.status, Reason.FINISH):
+        return r.status
+    if not final.exists():
+        os.rename(out, final)
+    r.transition(Reason.FINISH, finished=now_iso(), message=message, products=names)
+    if best is not None:
+        r.set(best=best)
+    return r.status

@@ -10,6 +10,7 @@ and creates them as an ensemble with explicit ``points`` and a ``calibration`` r
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -17,7 +18,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from engine.errors import ScenarioError
 from worker.ensembles import EnsembleSpec, create_ensemble
-from worker.store import SUCCESSFUL, JobStore, read_json
+from worker.jobs import SUCCESSFUL
+from worker.store import JobStore, read_json
 
 PRODUCTS = ["calibration.csv", "best.toml", "calibration.png", "calibration.json"]
 
@@ -61,7 +63,8 @@ def _varies(spec: CalibrationSpec):
 
 
 def create_calibration(store: JobStore, office: str, spec: CalibrationSpec, *, max_members: int,
-                       max_end_time_s: float | None = None, check=None) -> tuple[dict, bool]:
+                       max_end_time_s: float | None = None,
+                       check: Callable[[Any, Any], object] | None = None) -> tuple[dict, bool]:
     """Check, sample and create the calibration's members; returns (record, needs_launch)."""
     from engine.calibrate import check_vary, sample
 

@@ -36,7 +36,7 @@ box = { x = [10.0, 30.0], y = [-5.0, 5.0], thickness = 2.0 }
 rheology = { law = "voellmy", mu = 0.05, xi = 2000.0 }
 pore_pressure = { model = "none" }
 [numerics]
-particles = 400
+particles = 2000
 stop_ke_fraction = 0.0
 [report]
 quicklook = false
