@@ -16,14 +16,14 @@ from fastapi.responses import FileResponse
 
 from engine.errors import RunoutError
 from service.auth import office_of
-from service.errors import Conflict, NotFound, Unavailable, from_domain
+from service.errors import Conflict, NotFound, from_domain
+from service.routes_ensembles import launch_or_undo
 from service.submit import inspect_scenario
 from service.views import ensemble_view, media_type
 from worker.calibrations import CalibrationSpec, create_calibration
 from worker.ensembles import ensemble_view_state
 from worker.jobs import SUCCESSFUL
-from worker.schedules import launch_ensemble
-from worker.store import is_id, remove_tree
+from worker.store import is_id
 
 router = APIRouter(prefix="/v1/calibrations", tags=["calibrations"])
 Office = Annotated[str, Depends(office_of)]
@@ -65,13 +65,7 @@ def submit_calibration(request: Request, response: Response, spec: CalibrationSp
     except RunoutError as e:
         raise from_domain(e) from None
     if launch:
-        try:
-            ens = launch_ensemble(ctx.store, ctx.dispatcher, ens)
-        except Exception as e:  # nothing half-made stays behind
-            for mid in ens["members"]:
-                remove_tree(ctx.store.job_dir(mid))
-            remove_tree(ctx.store.ensemble_dir(ens["id"]))
-            raise Unavailable(f"the queue is not reachable: {type(e).__name__}") from None
+        ens = launch_or_undo(ctx, ens)
     response.status_code = 202 if launch else 200
     response.headers["Location"] = f"/v1/calibrations/{ens['id']}"
     return _view(request, ens)

@@ -63,19 +63,25 @@ def _view(request: Request, ens: dict) -> dict:
     return ensemble_view(ens, ensemble_view_state(request.app.state.ctx.store, ens))
 
 
+def launch_or_undo(ctx, ens: dict) -> dict:
+    """Queue an ensemble's members (and a calibration's: ``routes_calibrations.py``); if the
+    queue is not reachable, nothing half-made stays behind: its records are removed, 503."""
+    try:
+        return launch_ensemble(ctx.store, ctx.dispatcher, ens)
+    except Exception as e:
+        for mid in ens["members"]:
+            remove_tree(ctx.store.job_dir(mid))
+        remove_tree(ctx.store.ensemble_dir(ens["id"]))
+        raise Unavailable(f"the queue is not reachable: {type(e).__name__}") from None
+
+
 @router.post("/ensembles", status_code=202, summary="Run an ensemble over a submitted job")
 def submit_ensemble(request: Request, response: Response, spec: EnsembleSpec, office: Submitter,
                     rerun: Annotated[bool, Query()] = False) -> dict:
     ctx = request.app.state.ctx
     ens, launch = _create(request, office, spec, rerun=rerun)
     if launch:
-        try:
-            ens = launch_ensemble(ctx.store, ctx.dispatcher, ens)
-        except Exception as e:  # nothing half-made stays behind
-            for mid in ens["members"]:
-                remove_tree(ctx.store.job_dir(mid))
-            remove_tree(ctx.store.ensemble_dir(ens["id"]))
-            raise Unavailable(f"the queue is not reachable: {type(e).__name__}") from None
+        ens = launch_or_undo(ctx, ens)
     response.status_code = 202 if launch else 200
     response.headers["Location"] = f"/v1/ensembles/{ens['id']}"
     return _view(request, ens)
