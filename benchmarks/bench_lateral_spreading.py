@@ -94,7 +94,7 @@ def bend(numerics: dict, mu: float, xi: float, case: str, output_interval: float
     for sn in snaps:
         a = sn["active"]
         _, n, _ = tb.channel_coords(sn["x"][:, 0], sn["x"][:, 1])
-        over.append(float(sn["M"][a & (np.abs(n) > crest)].sum() / sn["M"][a].sum()))
+        over.append(float(sn["vol"][a & (np.abs(n) > crest)].sum() / sn["vol"][a].sum()))
         nmax = max(nmax, float(np.abs(n[a]).max()))
     peak = np.max(np.stack(grids), axis=0)
     row = {"case": case, "mu": mu, "xi": xi, "numerics": numerics, "particles": int(scene.n),

@@ -54,7 +54,7 @@ def inspect(scn: Scenario, base_dir: Path | str | None = None,
     saturated, stress = basal_stress(scn, model["phases"])
     return {"n_particles": int(scene.n), "n_cells": int(scene.terrain.z.size), "crs": scene.terrain.crs,
             "dimension": scn.scenario.dimension, "spacing_m": scene.spacing,
-            "volume_m3": float(scene.M.sum()), "model": model,
+            "volume_m3": float(scene.vol.sum()), "model": model,
             "material": {"saturated": saturated, "basal_stress": stress}}
 
 

@@ -96,7 +96,7 @@ def prepare(scn: Scenario, scene: Scene):
     pb = np.zeros(N)
     if choice["pore_pressure"] != "none":
         pb = r.p_rel * rho_b * mat.g * cos * scene.h0
-    P = Particles(x=scene.x.copy(), v=np.zeros((N, 2)), M=scene.M.copy(), H=scene.H0.copy(),
+    P = Particles(x=scene.x.copy(), v=np.zeros((N, 2)), vol=scene.vol.copy(), H=scene.H0.copy(),
                   hsm=np.full(N, hsm0), pb=pb, active=np.ones(N, np.bool_))
     return phys, num, P, choice
 
@@ -127,18 +127,18 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
     phys.drag_law = DRAG[drag.law].law_id
     phys.drag_params = DRAG.pack(drag, mat.rho_s, mat.rho_w, mat.g)
     Ns = scene.n
-    area = scene.M / scene.H0
+    area = scene.vol / scene.H0
     Hs = (1.0 - n) * scene.H0
     Hw = n * scene.H0 + r.fluid_depth / cos
     x = np.concatenate((scene.x, scene.x))
-    M = np.concatenate((area * Hs, area * Hw))
+    vol = np.concatenate((area * Hs, area * Hw))
     H = np.concatenate((Hs, Hw))
     phase = np.concatenate((np.zeros(Ns, np.int8), np.ones(Ns, np.int8)))
     pb = np.zeros(2 * Ns)
     if choice["pore_pressure"] != "none":
         pb[:Ns] = r.p_rel * phys.rho_b * mat.g * cos * scene.h0
     hsm = np.full(2 * Ns, hsm0)
-    P = Particles(x=x, v=np.zeros((2 * Ns, 2)), M=M, H=H, hsm=hsm, pb=pb,
+    P = Particles(x=x, v=np.zeros((2 * Ns, 2)), vol=vol, H=H, hsm=hsm, pb=pb,
                   active=np.ones(2 * Ns, np.bool_), phase=phase)
     return phys, num, P, choice
 

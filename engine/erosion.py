@@ -6,7 +6,7 @@ the bed) where ``[zones] erodible_depth`` leaves bed to take. The volume taken,
 ``e_R dt / cos``), is capped per DTM cell by what is left of the erodible layer (never deeper
 than it, never outside it). The DTM is lowered by what is taken (the flow sees the new
 terrain), the node's volume grows by ``dV`` and the entrained material joins at rest (the
-node's momentum is unchanged, so its velocity drops by ``M / (M + dV)``: the momentum sink
+node's momentum is unchanged, so its velocity drops by ``vol / (vol + dV)``: the momentum sink
 of eq. 4.66). Flow volume minus eroded bed volume is conserved.
 """
 
@@ -90,7 +90,7 @@ class Entrainment:
     def __call__(self, P, e, dt):
         ter = self.ter
         ny, nx = ter.z.shape
-        area = np.where(P.H > 0, P.M / np.maximum(P.H, 1e-300), 0.0)
+        area = np.where(P.H > 0, P.vol / np.maximum(P.H, 1e-300), 0.0)
         solid = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
         dv = np.zeros(P.n)
         cell = np.full(P.n, -1, np.int64)
@@ -110,14 +110,14 @@ class Entrainment:
         dM = dv
         if P.phase is not None and self.bed_porosity > 0:
             dM = _split_two_phase(P, ter, dv, cell, ny * nx, self.bed_porosity)
-        Mn = P.M + dM
+        Mn = P.vol + dM
         if P.phase is None:
             self.volume_added_phase[0] += float(dM.sum())
         else:
             for ph in (0, 1):
                 self.volume_added_phase[ph] += float(dM[P.phase == ph].sum())
-        P.v = P.v * (P.M / Mn)[:, None]  # entrained material joins at rest
-        P.M = Mn
+        P.v = P.v * (P.vol / Mn)[:, None]  # entrained material joins at rest
+        P.vol = Mn
         P.H = P.H + dM / np.maximum(area, 1e-300)
         self.volume_eroded += float(dv.sum())
 
@@ -139,7 +139,7 @@ def _split_two_phase(P, ter, dv, cell, ncell, n_bed):
     if fluid.any():
         fx = P.x[fluid]
         ter_cells = _cells_of(ter, fx)
-        Mf = P.M[fluid]
+        Mf = P.vol[fluid]
         tot = np.zeros(ncell)
         np.add.at(tot, ter_cells, Mf)
         share = np.where(tot[ter_cells] > 0, Mf / np.maximum(tot[ter_cells], 1e-300), 0.0)

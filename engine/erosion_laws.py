@@ -13,7 +13,7 @@ Every erosion law shares one signature::
                  ``params[3:]`` the law's own parameters in the order of its ``Params`` model.
 
 ``e_R = -dZ/dt`` is positive when the bed is lowered (eq. 2.115); the node's volume grows by
-``e_R M / h`` (eq. 4.50) and the entrained mass joins at rest. Where there is no erodible
+``e_R vol / h`` (eq. 4.50) and the entrained mass joins at rest. Where there is no erodible
 layer left the solver does not call the law. The laws and their parameter
 models are the table ``engine.law_params.EROSION``; ``EROSION_LAWS`` binds each to its kernel
 and ``law_id`` selects the branch of the Numba dispatcher ``erosion_rate``.

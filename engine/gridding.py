@@ -95,11 +95,11 @@ def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, siz
 
 
 @njit(cache=True)
-def scatter(x, M, b, speed, pb, prel, active, pore, kernel_id, dim, x0, y0, dx, dy,
+def scatter(x, vol, b, speed, pb, prel, active, pore, kernel_id, dim, x0, y0, dx, dy,
             ix0, ix1, iy0, iy1, Wa, Sv, Wp, Sp, Sr):
     """Zero the block [iy0:iy1+1, ix0:ix1+1] of the sums, then add every active node:
-    Wa = sum M W, Sv = sum M W speed over all nodes; Wp, Sp, Sr = sum M W, sum M W pb,
-    sum M W p_rel over the nodes with ``pore`` set."""
+    Wa = sum vol W, Sv = sum vol W speed over all nodes; Wp, Sp, Sr = sum vol W, sum vol W pb,
+    sum vol W p_rel over the nodes with ``pore`` set."""
     for iy in range(iy0, iy1 + 1):
         for ix in range(ix0, ix1 + 1):
             Wa[iy, ix] = 0.0
@@ -110,7 +110,7 @@ def scatter(x, M, b, speed, pb, prel, active, pore, kernel_id, dim, x0, y0, dx, 
     sup = 2.0 if kernel_id == 0 else 3.0
     ny, nx = Wa.shape
     for j in range(x.shape[0]):
-        if not active[j] or M[j] <= 0.0:
+        if not active[j] or vol[j] <= 0.0:
             continue
         r = sup * b[j]
         xj = x[j, 0]
@@ -130,7 +130,7 @@ def scatter(x, M, b, speed, pb, prel, active, pore, kernel_id, dim, x0, y0, dx, 
                 rr = math.sqrt(rx * rx + ry * ry)
                 if rr >= r:
                     continue
-                w = M[j] * W(kernel_id, rr, b[j], dim)
+                w = vol[j] * W(kernel_id, rr, b[j], dim)
                 Wa[cy, cx] += w
                 Sv[cy, cx] += w * speed[j]
                 if pore[j]:
@@ -200,9 +200,9 @@ class Gridder:
                      cl.xmin, cl.ymin, cl.size, cl.ncx, cl.ncy, b)
         return b
 
-    def accumulate(self, x, M, hsm, speed, pb, prel, active, pore) -> bool:
+    def accumulate(self, x, vol, hsm, speed, pb, prel, active, pore) -> bool:
         """Scatter the nodes into the sums; False when no node is active (nothing gridded)."""
-        act = active & (M > 0)
+        act = active & (vol > 0)
         if not act.any():
             self.block = None
             return False
@@ -222,7 +222,7 @@ class Gridder:
             self.block = None
             return False
         self.block = (ix0, ix1, iy0, iy1)
-        scatter(x, M, b, speed, pb, prel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,
+        scatter(x, vol, b, speed, pb, prel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,
                 ter.dx, ter.dy, ix0, ix1, iy0, iy1, self.Wa, self.Sv, self.Wp, self.Sp, self.Sr)
         return True
 

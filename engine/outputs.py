@@ -97,7 +97,7 @@ class Recorder:
         act = snap["active"] & (snap["H"] > 0)
         phase = snap.get("phase")
         pore = np.ones(act.shape[0], np.bool_) if phase is None else (phase == 0)
-        self.gridder.accumulate(snap["x"], snap["M"], snap["hsm"], snap["speed"], snap["pb"], snap["p_rel"],
+        self.gridder.accumulate(snap["x"], snap["vol"], snap["hsm"], snap["speed"], snap["pb"], snap["p_rel"],
                                 act, pore)
         self._fold_peaks()
         return self.gridder.fields()
@@ -115,7 +115,7 @@ class Recorder:
         else:
             p_rel = np.zeros(P.n)
         pore = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
-        self.gridder.accumulate(P.x, P.M, P.hsm, e.speed, P.pb, p_rel, act, pore)
+        self.gridder.accumulate(P.x, P.vol, P.hsm, e.speed, P.pb, p_rel, act, pore)
         self._fold_peaks()
 
     # ------------------------------------------------------------------ per output time
@@ -147,25 +147,25 @@ class Recorder:
                 pfx, pfd = self.reach(g[key])
                 extra[f"{name}_front_x"] = pfx
                 extra[f"{name}_front_distance"] = pfd
-                extra[f"{name}_volume_m3"] = float(snap["M"][act & m].sum())
+                extra[f"{name}_volume_m3"] = float(snap["vol"][act & m].sum())
         if self.rows and math.isfinite(fd) and math.isfinite(self.rows[-1]["front_distance"]) \
                 and t > self.rows[-1]["t"]:
             fs = (fd - self.rows[-1]["front_distance"]) / (t - self.rows[-1]["t"])
         else:
             fs = 0.0
-        M = snap["M"]
+        vol = snap["vol"]
         sp = snap["speed"]
-        vol = float(M[act].sum())
+        total = float(vol[act].sum())
         moving = act & (sp > 0.01)
         self.rows.append({
             "t": t,
             "front_x": fx,
             "front_distance": fd,
             "front_speed": fs,
-            "mean_speed": float((M[act] * sp[act]).sum() / vol) if vol > 0 else 0.0,
+            "mean_speed": float((vol[act] * sp[act]).sum() / total) if total > 0 else 0.0,
             "max_speed": float(sp[act].max()) if act.any() else 0.0,
-            "volume_m3": vol,
-            "volume_moving_m3": float(M[moving].sum()),
+            "volume_m3": total,
+            "volume_moving_m3": float(vol[moving].sum()),
             "max_basal_excess_pa": float(snap["pb"][act].max()) if act.any() else 0.0,
             "mean_p_rel": self._mean_p_rel(snap, act, phase),
             "kinetic_energy_j": snap["ke"],
@@ -185,8 +185,8 @@ class Recorder:
         """Volume-weighted mean p_rel of the nodes that carry pore pressure (two phases: the
         solid nodes; the fluid nodes carry none and would dilute it by the porosity)."""
         m = act if phase is None else act & (phase == 0)
-        vol = float(snap["M"][m].sum())
-        return float((snap["M"][m] * snap["p_rel"][m]).sum() / vol) if vol > 0 else 0.0
+        total = float(snap["vol"][m].sum())
+        return float((snap["vol"][m] * snap["p_rel"][m]).sum() / total) if total > 0 else 0.0
 
     # ------------------------------------------------------------------ end of run
     def reach(self, depth: np.ndarray) -> tuple[float, float]:

@@ -25,8 +25,8 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
     runout, fx = rec.runout()
     P = res.particles
     # every node from the start (two phases: solid, pore water and free water alike)
-    v0 = res.volume_initial if res.volume_initial > 0 else float(scene.M.sum())
-    vf = float(P.M[P.active].sum())
+    v0 = res.volume_initial if res.volume_initial > 0 else float(scene.vol.sum())
+    vf = float(P.vol[P.active].sum())
     ero = getattr(rec, "erosion", None)
     v_er = ero.volume_eroded if ero is not None else 0.0
     err = (vf + res.volume_left_domain - v0 - v_er) / v0
@@ -70,7 +70,7 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
         for name, ph in (("solid", 0), ("fluid", 1)):
             ro, fxp = rec.runout(f"{name}_depth")
             p0 = res.volume_initial_phase[ph]
-            pf = float(P.M[P.active & (P.phase == ph)].sum())
+            pf = float(P.vol[P.active & (P.phase == ph)].sum())
             p_left = res.volume_left_phase[ph]
             p_er = ero.volume_added_phase[ph] if ero is not None else 0.0
             out["phases"][name] = {

@@ -3,7 +3,7 @@ friction, combine; one model object per kind (``Mixture``, ``TwoPhase``).
 
 Plan coordinates ``x = (x1, x2)`` with the terrain ``Z(x)``; the state of node i is its
 plan position, plan velocity ``v`` (the bed-parallel velocity is ``V = (v, v.gradZ)``),
-volume ``M``, vertical depth ``H`` and basal excess pore pressure. The particle is
+volume ``vol``, vertical depth ``H`` and basal excess pore pressure. The particle is
 constrained to the surface; with ``G = grad Z`` its plan acceleration is
 
     a = (I - G G^T / (1 + |G|^2)) [ -(g + v^T Hess(Z) v) G  + F_pressure ]   - f V/|V| (plan part)
@@ -130,16 +130,16 @@ def combine(acc_p, fg, grad, active, dim, out):
 
 
 @njit(cache=True)
-def fill_real(v, M, hsm, Hsum_lag, active, n, V, MM, HS, INV, ACT):
+def fill_real(v, vol, hsm, Hsum_lag, active, n, V, MM, HS, INV, ACT):
     """The real nodes' part of the ghost-extended arrays, with the Shepard weights
     inv_j = M_j / H_j of the lagged plain summation (0 where it is 0)."""
     for i in range(n):
         V[i, 0] = v[i, 0]
         V[i, 1] = v[i, 1]
-        MM[i] = M[i]
+        MM[i] = vol[i]
         HS[i] = hsm[i]
         ACT[i] = active[i]
-        INV[i] = M[i] / Hsum_lag[i] if Hsum_lag[i] > 0.0 else 0.0
+        INV[i] = vol[i] / Hsum_lag[i] if Hsum_lag[i] > 0.0 else 0.0
 
 
 def copy_ghosts(src, n, *arrays):
@@ -222,7 +222,7 @@ class Scratch:
         m = self.n + (ng + max(ng // 4, 16) if ng else 0)  # room for a few more ghosts
         self.cap = m
         self.V = np.zeros((m, 2))
-        self.M = np.zeros(m)
+        self.vol = np.zeros(m)
         self.HS = np.ones(m)
         self.INV = np.zeros(m)
         self.ACT = np.zeros(m, np.bool_)
@@ -302,13 +302,13 @@ class Mixture:
         s.size_for(nl.ng)
         s.pairs_for(nl.n_pairs)
         n = P.n
-        fill_real(v, P.M, P.hsm, self.Hsum_lag, P.active, n, s.V, s.M, s.HS, s.INV, s.ACT)
+        fill_real(v, P.vol, P.hsm, self.Hsum_lag, P.active, n, s.V, s.vol, s.HS, s.INV, s.ACT)
         if nl.ng:
             # ghost positions and velocities mirrored at this stage's positions
             X = nl.X
             X[:n] = x
             mirror_ghosts(x, v, P.hsm, n, nl.src, nl.wid, self.walls, self.sup, X, s.V, s.ACT)
-            copy_ghosts(nl.src, n, s.M, s.HS, s.INV)
+            copy_ghosts(nl.src, n, s.vol, s.HS, s.INV)
             return X
         return x
 
@@ -318,14 +318,14 @@ class Mixture:
         nl = self.nl
         n = P.n
         X = self._neighbours(P, x, v)
-        sph.depth(X, s.M, s.INV, s.HS, s.ACT, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
+        sph.depth(X, s.vol, s.INV, s.HS, s.ACT, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
                   nl.off, nl.nbr, out.H, out.Hsum, s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
         self._terrain(P, x, v, P.pb, s.zeros, out)
         s.Hall[:n] = out.H
         if nl.ng:
             copy_ghosts(nl.src, n, s.Hall)
         wave_speed(out.gp, s.Hall, n, nl.src, s.GP, s.CW)
-        sph.pressure_forces(s.V, s.M, s.Hall, s.HS, s.GP, s.CW, s.ACT, n, num.alpha, nl.off, s.cnt,
+        sph.pressure_forces(s.V, s.vol, s.Hall, s.HS, s.GP, s.CW, s.ACT, n, num.alpha, nl.off, s.cnt,
                             s.pj, s.pdx, s.pdy, s.pdw, out.accp, out.dHdt, out.vrel)
         combine(out.accp, out.fg, out.grad, P.active, num.dim, out.a)
         return out
@@ -358,7 +358,7 @@ class TwoPhase(Mixture):
         s.PB[:n] = pbar
         if nl.ng:
             copy_ghosts(nl.src, n, s.PB, s.PH)
-        twophase.depth2(X, s.V, s.M, s.INV, s.HS, s.PH, s.PB, s.ACT, n, num.kernel_id, num.dim, num.shepard,
+        twophase.depth2(X, s.V, s.vol, s.INV, s.HS, s.PH, s.PB, s.ACT, n, num.kernel_id, num.dim, num.shepard,
                         num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pb_oth,
                         s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
         twophase.fields2(out.H, out.H_oth, pbar, out.pb_oth, P.phase, n, phys.n0, out.hmix, out.por, out.dp,
@@ -374,7 +374,7 @@ class TwoPhase(Mixture):
         s.CW[:n] = out.cw
         if nl.ng:
             copy_ghosts(nl.src, n, s.Hall, s.PD, s.NA, s.CW)
-        twophase.forces2(s.V, s.M, s.Hall, s.HS, s.PD, s.NA, s.ACT, n, num.alpha, s.CW, nl.off, s.cnt,
+        twophase.forces2(s.V, s.vol, s.Hall, s.HS, s.PD, s.NA, s.ACT, n, num.alpha, s.CW, nl.off, s.cnt,
                          s.pj, s.pdx, s.pdy, s.pdw, out.accp, out.dHdt, out.vrel, out.gradn)
         add_interface(out.accp, out.coef, out.gradn, out.tmp2)
         combine(out.accp, out.fg, out.grad, P.active, num.dim, out.a)

@@ -4,7 +4,7 @@ Builds, from a validated ``Scenario``, everything the solver needs, and raises
 ``ScenarioError`` / ``InputRasterError`` naming the field on inconsistent input (a
 release outside the DTM or over nodata, a spacing larger than the release, ...).
 Release thickness is given normal to the bed; the nodes carry the vertical depth
-``H = h / cos(theta)`` and the volume ``M = spacing^dim H``.
+``H = h / cos(theta)`` and the volume ``vol = spacing^dim H``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ class Scene:
     x: np.ndarray  # (N, 2) node positions
     h0: np.ndarray  # (N,) normal release thickness at the nodes
     H0: np.ndarray  # (N,) vertical depth
-    M: np.ndarray  # (N,) volumes
+    vol: np.ndarray  # (N,) volumes
     spacing: float
     walls: np.ndarray  # (nw, 4)
     drained: np.ndarray | None  # (ny, nx) int8 permeable zone
@@ -195,7 +195,7 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     d = ter.sample(x)
     cos = 1.0 / np.sqrt(1.0 + d[:, 1] ** 2 + d[:, 2] ** 2)
     H0 = h0 / cos
-    M = cell_area * H0
+    vol = cell_area * H0
     # --- zones and walls
     z = scn.zones
     drained = _zone(z.permeable, ter, base, "zones.permeable", dim, warnings)
@@ -229,7 +229,7 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     if scn.observed is not None:
         observed = gis.observed_on_grid(scn.observed, ter, lambda p: _path(base, p), scn.report.front_threshold,
                                         warnings)
-    return Scene(ter, x, h0, H0, M, s, walls_a, drained, erod, origin, rel_grid, warnings, observed)
+    return Scene(ter, x, h0, H0, vol, s, walls_a, drained, erod, origin, rel_grid, warnings, observed)
 
 
 def _spacing(scn: Scenario, nres: dict, ter, dim: int, area: float, small: float,

@@ -88,7 +88,7 @@ class Numerics:
 class Particles:
     x: np.ndarray  # (N, 2)
     v: np.ndarray  # (N, 2)
-    M: np.ndarray  # (N,) volume (m3; 1D: m2 per unit width)
+    vol: np.ndarray  # (N,) volume (m3; 1D: m2 per unit width)
     H: np.ndarray  # (N,) vertical depth (m)
     hsm: np.ndarray  # (N,) smoothing length (m)
     pb: np.ndarray  # (N,) basal excess pore pressure (Pa)
@@ -98,7 +98,7 @@ class Particles:
     phase: np.ndarray | None = None  # (N,) int8: 0 solid / mixture, 1 fluid (two-phase runs)
     order: np.ndarray | None = None  # (N,) the original index of each node, once sorted
 
-    FIELDS = ("x", "v", "M", "H", "hsm", "pb", "active", "p", "pbar", "phase", "order")
+    FIELDS = ("x", "v", "vol", "H", "hsm", "pb", "active", "p", "pbar", "phase", "order")
 
     @property
     def n(self):
@@ -169,23 +169,23 @@ def threads_for(requested: int | None, n: int) -> int:
 
 
 @njit(cache=True)
-def _observe(M, speed, a, H, active):
+def _observe(vol, speed, a, H, active):
     """(kinetic energy / rho, active volume, volume faster than 0.1 m/s, all finite)."""
     ke = 0.0
-    vol = 0.0
+    total = 0.0
     mov = 0.0
     ok = True
-    for i in range(M.shape[0]):
+    for i in range(vol.shape[0]):
         if not active[i]:
             continue
         s = speed[i]
-        ke += M[i] * s * s
-        vol += M[i]
+        ke += vol[i] * s * s
+        total += vol[i]
         if s > 0.1:
-            mov += M[i]
+            mov += vol[i]
         if not (math.isfinite(a[i, 0]) and math.isfinite(a[i, 1]) and math.isfinite(H[i])):
             ok = False
-    return 0.5 * ke, vol, mov, ok
+    return 0.5 * ke, total, mov, ok
 
 
 class Observer:
@@ -210,7 +210,7 @@ class Observer:
     def __call__(self, P, rhs, t, n_steps) -> str | None:
         """Emit what is due; return why the run ends now, or None."""
         num = self.num
-        ke, vol, moving, ok = _observe(P.M, rhs.speed, rhs.a, rhs.H, P.active)
+        ke, total, moving, ok = _observe(P.vol, rhs.speed, rhs.a, rhs.H, P.active)
         if not ok:
             raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps})")
         ke *= self.rho
@@ -224,10 +224,10 @@ class Observer:
         reason = None
         if t >= self.end - 1e-12 * scale:
             reason = "end_time"
-        elif vol == 0.0 and not P.active.any():
+        elif total == 0.0 and not P.active.any():
             reason = "all_left"
         elif num.stop_ke_fraction > 0 and self.peak_ke > 0 and ke < num.stop_ke_fraction * self.peak_ke \
-                and (num.stop_rule == "energy" or moving < 0.01 * vol) and t > 2 * self.dt_out:
+                and (num.stop_rule == "energy" or moving < 0.01 * total) and t > 2 * self.dt_out:
             reason = "stopped"
         elif num.stop_ke_fraction > 0 and self.peak_ke == 0.0 and t > min(self.end, 1.0):
             reason = "at_rest"
@@ -353,7 +353,7 @@ def _snapshot_at(P: Particles, e, t: float, ke: float, k) -> dict:
         "h": hn,  # normal depth
         "h_mix": h_mix,  # normal depth of the mixture (two phases: h_s + h_w; one phase: h)
         "H": P.H[k].copy(),
-        "M": P.M[k].copy(),
+        "vol": P.vol[k].copy(),
         "hsm": P.hsm[k].copy(),
         "pb": np.where(act, P.pb[k], 0.0),
         "pb_over_gh": P.pb[k] / rho_scale,

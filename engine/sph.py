@@ -20,7 +20,7 @@ from engine.neighbours import wall_frame
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
+def depth(x, vol, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
           out, out_sum, cnt, pj, pdx, pdy, pdw):
     """out = sum_j M_j W_ij / sum_j inv_prev_j W_ij (Shepard, eq. 4.80) or the plain sum
     (eq. 4.65) times ``scale``; out_sum always receives the plain sum times ``scale``
@@ -40,7 +40,7 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale, of
         yi = x[i, 1]
         hi = hsm[i]
         w0 = W(kernel_id, 0.0, hi, dim)
-        num = M[i] * w0
+        num = vol[i] * w0
         den = inv_prev[i] * w0
         c = off[i]
         for k in range(off[i], off[i + 1]):
@@ -55,7 +55,7 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale, of
             if r2 < rs * rs:
                 r = math.sqrt(r2)
                 w, dw = W_dW(kernel_id, r, hij, dim)
-                num += M[j] * w
+                num += vol[j] * w
                 den += inv_prev[j] * w
                 pj[c] = j
                 pdx[c] = dx
@@ -71,7 +71,7 @@ def depth(x, M, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale, of
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def pressure_forces(v, M, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, pdx, pdy, pdw,
+def pressure_forces(v, vol, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, pdx, pdy, pdw,
                     acc, dHdt, vrel):
     """acc[i] = -sum_j M_j (P_i/H_i^2 + P_j/H_j^2 + Pi_ij) gradW_ij (generalized plan force)
     over the pairs kept by ``depth``; cw = sqrt(g_p H), the wave speed of the artificial
@@ -114,7 +114,7 @@ def pressure_forces(v, M, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, pd
             if vdotr < 0.0 and alpha > 0.0:
                 mu = hij * vdotr / (r2 + 0.01 * hij * hij)
                 term -= alpha * (ci + cw[j]) * mu / (Hi + Hj)
-            mj = M[j]
+            mj = vol[j]
             ax -= mj * term * gx
             ay -= mj * term * gy
             dh += mj * (dvx * gx + dvy * gy)
@@ -128,7 +128,7 @@ def pressure_forces(v, M, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, pd
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def mix_velocities(x, v, M, H, hsm, active, phase, nreal, kernel_id, dim, c_lat, dt, off, nbr, out):
+def mix_velocities(x, v, vol, H, hsm, active, phase, nreal, kernel_id, dim, c_lat, dt, off, nbr, out):
     """Velocity mixing, implicit over dt (the sub-grid lateral momentum exchange):
 
         vbar_i = sum_j A_j W_ij v_j / sum_j A_j W_ij,   f_i = c_lat |vbar_i - v_i| dt / l_i,
@@ -150,7 +150,7 @@ def mix_velocities(x, v, M, H, hsm, active, phase, nreal, kernel_id, dim, c_lat,
         xi = x[i, 0]
         yi = x[i, 1]
         hi = hsm[i]
-        Ai = M[i] / H[i]
+        Ai = vol[i] / H[i]
         w = Ai * W(kernel_id, 0.0, hi, dim)
         sw = w
         sx = w * vxi
@@ -165,7 +165,7 @@ def mix_velocities(x, v, M, H, hsm, active, phase, nreal, kernel_id, dim, c_lat,
             hij = 0.5 * (hi + hsm[j])
             if r >= sup * hij:
                 continue
-            w = M[j] / H[j] * W(kernel_id, r, hij, dim)
+            w = vol[j] / H[j] * W(kernel_id, r, hij, dim)
             sw += w
             sx += w * v[j, 0]
             sy += w * v[j, 1]
@@ -181,7 +181,7 @@ def mix_velocities(x, v, M, H, hsm, active, phase, nreal, kernel_id, dim, c_lat,
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def interpolate(x, nq, xs, M, hsm, values, kernel_id, dim,
+def interpolate(x, nq, xs, vol, hsm, values, kernel_id, dim,
                 start, index, xmin, ymin, size, ncx, ncy, reach, out_sum, out_w):
     """At query points x[:nq]: out_sum = sum_j M_j W values_j ; out_w = sum_j M_j W."""
     sup = support(kernel_id)
@@ -205,7 +205,7 @@ def interpolate(x, nq, xs, M, hsm, values, kernel_id, dim,
                     dy = yi - xs[j, 1]
                     r = math.sqrt(dx * dx + dy * dy)
                     if r < sup * hsm[j]:
-                        w = M[j] * W(kernel_id, r, hsm[j], dim)
+                        w = vol[j] * W(kernel_id, r, hsm[j], dim)
                         out_w[i] += w
                         for c in range(nv):
                             out_sum[i, c] += w * values[j, c]

@@ -52,8 +52,8 @@ def cosine_update(pb, hn, dH, cos_t, gp, c_v, rho_prime, rho_w, drained, dt, pha
 def phase_volumes(P, mask: np.ndarray) -> tuple[float, float]:
     """(volume of phase 0, of phase 1) of the nodes in mask (one phase: all in the first)."""
     if P.phase is None:
-        return (float(P.M[mask].sum()), 0.0)
-    return (float(P.M[mask & (P.phase == 0)].sum()), float(P.M[mask & (P.phase == 1)].sum()))
+        return (float(P.vol[mask].sum()), 0.0)
+    return (float(P.vol[mask & (P.phase == 0)].sum()), float(P.vol[mask & (P.phase == 1)].sum()))
 
 
 class Walls:
@@ -98,8 +98,8 @@ class Drag:
             self.pj = np.zeros(self.cap, np.int32)
             self.kv = np.zeros(self.cap)
         n = P.n
-        A = np.where(P.H > 0, P.M / np.maximum(P.H, 1e-300), 0.0)  # plan area of a node
-        mass = self.rho_a * P.M
+        A = np.where(P.H > 0, P.vol / np.maximum(P.H, 1e-300), 0.0)  # plan area of a node
+        mass = self.rho_a * P.vol
         twophase.drag_totals(P.x, A, rhs0.hmix, rhs0.por, P.hsm, P.phase, P.active, n, num.kernel_id,
                              num.dim, phys.drag_law, phys.drag_params, num.kernel_scale, nl.off, nl.nbr,
                              self.Kt, self.pj, self.kv, self.cnt)
@@ -130,7 +130,7 @@ class VelocityMixing:
         m = self.model
         nl = m.nl
         nl.ensure(P.x, P.v, P.hsm, P.active)
-        sph.mix_velocities(P.x, P.v, P.M, P.H, P.hsm, P.active, m.phase, P.n, self.kernel_id, self.dim,
+        sph.mix_velocities(P.x, P.v, P.vol, P.H, P.hsm, P.active, m.phase, P.n, self.kernel_id, self.dim,
                            self.c_lat, dt, nl.off, nl.nbr, self.out)
         P.v[:] = self.out
         if self.dim == 1:
@@ -237,7 +237,7 @@ class FdPore:
         m, num = self.model, self.num
         nl = m.nl
         nl.ensure(P.x, P.v, P.hsm, P.active)
-        twophase.porosity_rate(P.x, P.v, P.M, P.hsm, P.phase, P.active, P.n, rhs0.hmix, rhs0.por,
+        twophase.porosity_rate(P.x, P.v, P.vol, P.hsm, P.phase, P.active, P.n, rhs0.hmix, rhs0.por,
                                num.kernel_id, num.dim, num.kernel_scale, nl.off, nl.nbr, self.w, self.rate)
         return n0, np.clip(n0 + dt * self.rate, 0.0, 0.999)
 
@@ -271,7 +271,7 @@ class Smoothing:
         self.kind = num.smoothing
         self.dim = num.dim
         self.hsm0 = P.hsm.copy()
-        self.kmon = self.hsm0 / np.maximum(P.M / np.maximum(P.H, 1e-12), 1e-300) ** (1.0 / num.dim)
+        self.kmon = self.hsm0 / np.maximum(P.vol / np.maximum(P.H, 1e-12), 1e-300) ** (1.0 / num.dim)
         self.lo = 0.5 * self.hsm0
         self.hi = num.hsm_max_factor * self.hsm0
 
@@ -281,7 +281,7 @@ class Smoothing:
     def __call__(self, P, rhs0, inc, dt):
         if self.kind == "monaghan":
             Hs = np.maximum(P.H + inc.dH, 1e-12)
-            P.hsm = np.clip(self.kmon * (P.M / Hs) ** (1.0 / self.dim), self.lo, self.hi)
+            P.hsm = np.clip(self.kmon * (P.vol / Hs) ** (1.0 / self.dim), self.lo, self.hi)
         else:
             ratio = np.maximum(1.0 + inc.dH / np.maximum(P.H, 1e-12), 1e-3)
             P.hsm = np.clip(P.hsm * ratio ** (-1.0 / self.dim), self.lo, self.hi)
@@ -304,9 +304,9 @@ class LeaveDomain:
         gone = P.active & ~inside
         if gone.any():
             self._count_edges(P, gone)
-            self.volume_out += float(P.M[gone].sum())
-            for ph, vol in enumerate(phase_volumes(P, gone)):
-                self.volume_out_phase[ph] += vol
+            self.volume_out += float(P.vol[gone].sum())
+            for ph, total in enumerate(phase_volumes(P, gone)):
+                self.volume_out_phase[ph] += total
             P.active = P.active & inside
             P.v[gone] = 0.0
 
@@ -328,7 +328,7 @@ class LeaveDomain:
             else:
                 e = "nodata"
             rec = self.by_edge[e]
-            rec[0] += float(P.M[i])
+            rec[0] += float(P.vol[i])
             rec[1] += 1
 
     def losses(self) -> list[dict]:

@@ -44,7 +44,7 @@ from engine.kernels import W, W_dW, support
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
+def depth2(x, v, vol, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
            H_own, Hsum_own, H_oth, v_oth, pb_oth, cnt, pj, pdx, pdy, pdw):
     """Own-phase (Shepard) depth, the other phase's depth, velocity and basal excess pore
     pressure at every node, over node i and its Verlet list; the own-phase pairs inside the
@@ -65,7 +65,7 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
         hi = hsm[i]
         ph = phase[i]
         w0 = W(kernel_id, 0.0, hi, dim)
-        num = M[i] * w0
+        num = vol[i] * w0
         den = inv_prev[i] * w0
         on = 0.0
         ovx = 0.0
@@ -85,7 +85,7 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
                 continue
             r = math.sqrt(r2)
             w, dw = W_dW(kernel_id, r, hij, dim)
-            mw = M[j] * w
+            mw = vol[j] * w
             if phase[j] == ph:
                 num += mw
                 den += inv_prev[j] * w
@@ -110,7 +110,7 @@ def depth2(x, v, M, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, she
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def forces2(v, M, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, pdx, pdy, pdw,
+def forces2(v, vol, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, pdx, pdy, pdw,
             acc, dHdt, vrel, gradn):
     """Own-phase symmetric pressure force with P/H^2 = Pd, viscosity, continuity, grad(n_a),
     over the own-phase pairs kept by depth2."""
@@ -149,10 +149,10 @@ def forces2(v, M, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, pdx
             if vdotr < 0.0 and alpha > 0.0:
                 mu = hij * vdotr / (r2 + 0.01 * hij * hij)
                 term += -alpha * 0.5 * (cwave[i] + cwave[j]) * mu / (0.5 * (H[i] + H[j]))
-            ax -= M[j] * term * gx
-            ay -= M[j] * term * gy
-            dh += M[j] * (dvx * gx + dvy * gy)
-            aj = M[j] / H[j]
+            ax -= vol[j] * term * gx
+            ay -= vol[j] * term * gy
+            dh += vol[j] * (dvx * gx + dvy * gy)
+            aj = vol[j] / H[j]
             gnx += aj * (na[j] - na[i]) * gx
             gny += aj * (na[j] - na[i]) * gy
             s2 = dvx * dvx + dvy * dvy
@@ -332,7 +332,7 @@ def drag_exchange(v, mass, active, nreal, Ktot, Ftot, Fmax, dt, off, pj, kv, cnt
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def porosity_rate(x, v, M, hsm, phase, active, nreal, hmix, por, kernel_id, dim, scale, off, nbr, w, rate):
+def porosity_rate(x, v, vol, hsm, phase, active, nreal, hmix, por, kernel_id, dim, scale, off, nbr, w, rate):
     """The skeleton's porosity rate at the solid nodes, from the fluid's flux through it.
 
     With ``h_s``, ``h_w`` each conserved (``dh_a/dt + div(h_a v_a) = 0``) and ``n = h_w / h``,
@@ -364,7 +364,7 @@ def porosity_rate(x, v, M, hsm, phase, active, nreal, hmix, por, kernel_id, dim,
             hij = 0.5 * (hsm[i] + hsm[j])
             if r2 >= (sup * hij) ** 2:
                 continue
-            ww = M[i] * W(kernel_id, math.sqrt(r2), hij, dim)
+            ww = vol[i] * W(kernel_id, math.sqrt(r2), hij, dim)
             sw += ww
             sx += ww * v[i, 0]
             sy += ww * v[i, 1]
@@ -388,5 +388,5 @@ def porosity_rate(x, v, M, hsm, phase, active, nreal, hmix, por, kernel_id, dim,
                 continue
             r = math.sqrt(r2)
             _, dw = W_dW(kernel_id, r, hij, dim)
-            s += M[j] * (w[j, 0] * dx + w[j, 1] * dy) * dw / r
+            s += vol[j] * (w[j, 0] * dx + w[j, 1] * dy) * dw / r
         rate[i] = -(1.0 - por[i]) * s * scale / hmix[i]

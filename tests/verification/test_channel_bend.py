@@ -142,7 +142,7 @@ def tilt(snap, sector):
     """(dh = B x the least-squares slope of h against n, <V^2> volume-weighted, nodes) over the
     active nodes selected by ``sector(s, n, phi)`` with |n| < B/2 - 1 m."""
     a = snap["active"] & (snap["h"] > 0)
-    x, h, V, M = snap["x"][a], snap["h"][a], snap["speed"][a], snap["M"][a]
+    x, h, V, M = snap["x"][a], snap["h"][a], snap["speed"][a], snap["vol"][a]
     s, n, phi = channel_coords(x[:, 0], x[:, 1])
     k = sector(s, n, phi) & (np.abs(n) < B / 2 - 1.0)
     if k.sum() < 30:

@@ -41,12 +41,12 @@ def scenario(slope=35.0, phi=30.0, thick=2.0, x=(2.0, 12.0), length=40.0, flat=6
 def check_conservation_and_sanity(scene, rec, res, profiles):
     """Volume sum(M) + volume left = initial within 1e-10 relative; no NaN; no negative depth."""
     P = res.particles
-    v0 = float(scene.M.sum())
-    v1 = float(P.M[P.active].sum()) + res.volume_left_domain
+    v0 = float(scene.vol.sum())
+    v1 = float(P.vol[P.active].sum()) + res.volume_left_domain
     assert abs(v1 - v0) <= 1e-10 * v0, (v0, v1)
     for r in rec.rows:
         assert abs(r["volume_m3"] + 0.0 - v0) <= 1e-10 * v0 or res.volume_left_domain > 0
-    for arr in (P.x, P.v, P.H, P.M):
+    for arr in (P.x, P.v, P.H, P.vol):
         assert np.all(np.isfinite(arr))
     assert np.all(P.H[P.active] >= 0.0)
     for p in profiles:
@@ -87,7 +87,7 @@ def energy_bounds(scene, profiles):
     Z0 = d0[:, 0]
     c0 = 1.0 / np.sqrt(1.0 + d0[:, 1] ** 2)
     h0 = profiles[0]["h"]
-    M = scene.M
+    M = scene.vol
     out = []
     for p in profiles:
         X = np.column_stack([p["x"], np.zeros_like(p["x"])])

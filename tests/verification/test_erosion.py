@@ -35,9 +35,9 @@ def _run(scn):
 
     def on_out(s):
         act = s["active"]
-        M = s["M"][act]
+        M = s["vol"][act]
         rows.append({"t": s["t"], "V": float(M.sum()), "vbar": float((M * s["speed"][act]).sum() / M.sum()),
-                     "x": s["x"][:, 0].copy(), "speed": s["speed"].copy(), "M": s["M"].copy()})
+                     "x": s["x"][:, 0].copy(), "speed": s["speed"].copy(), "M": s["vol"].copy()})
 
     z0 = scene.terrain.z.copy()
     res = simulate(P, scene.terrain, scene.walls, phys, num, scn.scenario.end_time, scn.scenario.output_interval,
@@ -147,12 +147,12 @@ def test_two_phase_entrainment_conserves_volume():
     P = res.particles
     ero = rec.erosion
     assert ero.volume_eroded > 0
-    V0 = scene.M.sum()
-    assert abs(P.M.sum() - ero.volume_eroded - V0) <= 1e-9 * V0
+    V0 = scene.vol.sum()
+    assert abs(P.vol.sum() - ero.volume_eroded - V0) <= 1e-9 * V0
     Vs0 = 0.6 * V0
     Vw0 = 0.4 * V0
-    Vs = P.M[P.phase == 0].sum()
-    Vw = P.M[P.phase == 1].sum()
+    Vs = P.vol[P.phase == 0].sum()
+    Vw = P.vol[P.phase == 1].sum()
     E = ero.volume_eroded
     tol = 1e-9 * V0
     assert abs(Vs - Vs0 - 0.6 * E) <= tol

@@ -27,12 +27,12 @@ def _run(slope, thickness, law, pp=None, dim=1, end=3.0, solid_fraction=1.0, p_r
     # the release holds the box's volume: plan length 4 m (x 2 width 2 m in 2D) x the normal
     # thickness / cos(slope) (the box lies on the incline), to 1e-9
     exact = 4.0 * thickness / math.cos(math.radians(slope)) * (2.0 if dim == 2 else 1.0)
-    assert abs(scene.M.sum() - exact) <= 1e-9 * exact
+    assert abs(scene.vol.sum() - exact) <= 1e-9 * exact
     # the final depth raster holds the nodes' volume (vertical depth x plan cell), within 3 %
     ter = scene.terrain
     cos = 1.0 / np.sqrt(1.0 + ter.derivs[1] ** 2 + ter.derivs[2] ** 2)
     raster = float((rec.last["depth"] / cos).sum() * ter.dx * (ter.dy if dim == 2 else 1.0))
-    nodes = float(P.M[P.active].sum())
+    nodes = float(P.vol[P.active].sum())
     assert abs(raster - nodes) <= 0.03 * nodes, (raster, nodes)
     assert np.all(np.isfinite(rec.max_depth)) and rec.max_depth.min() >= 0.0
     return res, rec

@@ -69,7 +69,7 @@ def test_spreading_sheet_footprint_is_one_patch_without_holes(sheet):
     s = rec.last_snap
     act = s["active"] & (s["H"] > 0)
     plain = Gridder(scene.terrain, 2, 0, rec.kernel_scale, factor=0.0, floor=0.0)
-    plain.accumulate(s["x"], s["M"], s["hsm"], s["speed"], s["pb"], s["p_rel"], act, np.ones(act.size, bool))
+    plain.accumulate(s["x"], s["vol"], s["hsm"], s["speed"], s["pb"], s["p_rel"], act, np.ones(act.size, bool))
     isolated, holes, _ = _defects(plain.fields()["depth"])
     assert holes + isolated > 0
 
@@ -78,7 +78,7 @@ def test_raster_holds_the_nodes_volume(sheet):
     scene, rec, res, _ = sheet
     ter = scene.terrain
     raster = rec.last["depth"].sum() * ter.dx * ter.dy  # flat plane: normal = vertical depth
-    nodes = rec.last_snap["M"][rec.last_snap["active"]].sum()
+    nodes = rec.last_snap["vol"][rec.last_snap["active"]].sum()
     assert raster == pytest.approx(nodes, rel=0.01)
 
 

@@ -86,7 +86,7 @@ class RitterRun:
         x = P.x[act, 0]
         i = int(np.argmax(x))
         self.node_x = float(x[i])
-        self.node_m = float(P.M[act][i])
+        self.node_m = float(P.vol[act][i])
         # closed-form position of the parcel with half the node's volume ahead of it
         self.parcel_x = X0 + 2 * C0 * self.t - (27 * G * self.node_m / 2) ** (1 / 3) * self.t ** (2 / 3)
 

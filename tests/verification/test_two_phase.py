@@ -76,7 +76,7 @@ def _drag(P, e, dt):
 
 def _momentum(P, phys) -> np.ndarray:
     rho_a = np.where(P.phase == 0, phys.rho_s, phys.rho_w)
-    return (rho_a * P.M)[:, None] * P.v
+    return (rho_a * P.vol)[:, None] * P.v
 
 
 def _base(name: str = "dam_break_two_phase_low_permeability") -> dict:
@@ -231,7 +231,7 @@ def test_stiff_drag_full_run(short_runs, V_T):
     assert np.all(np.isfinite(P.x)) and np.all(np.isfinite(P.v)) and np.all(np.isfinite(P.H))
     for ph, name in ((0, "solid"), (1, "fluid")):
         v0 = rec.rows[0][f"{name}_volume_m3"]
-        v1 = float(P.M[P.active & (P.phase == ph)].sum())
+        v1 = float(P.vol[P.active & (P.phase == ph)].sum())
         assert abs(v1 - v0) <= 1e-12 * v0, f"{name} volume {v0} -> {v1}"
         fr = [r[f"{name}_front_x"] for r in rec.rows]
         assert all(math.isfinite(f) for f in fr), f"{name} front not finite: {fr}"
