@@ -193,7 +193,7 @@ class Observer:
     ``on_output`` with a ``step(P, rhs, t)`` method is also called every step."""
 
     def __init__(self, phys, num, end_time, output_interval, on_output):
-        self.rho, self.num = phys.rho, num
+        self.rho, self.num, self.phys = phys.rho, num, phys
         self.end, self.dt_out, self.on_output = end_time, output_interval, on_output
         self.on_step = getattr(on_output, "step", None)  # e.g. the recorder's peak rasters
         self.next_out = 0.0
@@ -212,7 +212,12 @@ class Observer:
         num = self.num
         ke, total, moving, ok = _observe(P.vol, rhs.speed, rhs.a, rhs.H, P.active)
         if not ok:
-            raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps})")
+            hint = ""
+            if P.phase is not None and self.phys.pore_model == "fd" and self.phys.fd_porosity:
+                hint = ("; two phases with SPH-FD: where the drag locks the phases the porosity term of "
+                        "eq. 4.53 amplifies the noise of the porosity rate, try "
+                        "pore_pressure.porosity_source = false")
+            raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps}){hint}")
         ke *= self.rho
         self.peak_ke = max(self.peak_ke, ke)
         if self.on_step is not None:

@@ -56,3 +56,27 @@ def test_end_time_warning_and_cli_stderr(tmp_path):
     assert any("end_time" in w for w in printed["warnings"])
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["warnings"] == printed["warnings"]
+
+
+@pytest.mark.parametrize("two_phase_fd,porosity", [(True, True), (True, False), (False, True)])
+def test_instability_names_the_porosity_term_where_it_may_be_the_cause(two_phase_fd, porosity):
+    """A non-finite state ends the run with NumericalInstability; in a two-phase SPH-FD run with
+    the porosity term of eq. 4.53 on, the message says how to turn it off."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from engine.errors import NumericalInstability
+    from engine.solver import Numerics, Observer, Physics
+
+    phys = Physics(g=9.81, rho=2000.0, rho_b=1000.0, rho_w=1000.0, law_id=0, law_params=np.zeros(4),
+                   pore_model="fd" if two_phase_fd else "cosine", fd_porosity=porosity)
+    obs = Observer(phys, Numerics(dim=2), 10.0, 1.0, None)
+    n = 4
+    P = SimpleNamespace(vol=np.ones(n), active=np.ones(n, bool), phase=np.array([0, 0, 1, 1], np.int8) if
+                        two_phase_fd else None)
+    rhs = SimpleNamespace(speed=np.ones(n), a=np.array([[0.0, 0.0]] * 3 + [[np.nan, 0.0]]), H=np.ones(n))
+    with pytest.raises(NumericalInstability) as e:
+        obs(P, rhs, 0.5, 7)
+    assert "non-finite state at t = 0.5 s (step 7)" in str(e.value)
+    assert ("porosity_source = false" in str(e.value)) == (two_phase_fd and porosity)
