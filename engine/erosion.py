@@ -22,7 +22,7 @@ from engine.erosion_laws import erosion_rate
 
 
 @njit(cache=True)
-def _demand(x, v, hn, speed, grad, cos_t, area, active, solid, law_id, params, dt,
+def _demand(x, v, hn, speed, grad, cos, area, active, solid, law_id, params, dt,
             x0, y0, dx, dy, ny, nx, cell_of, dv, demand):
     """Per node the wanted volume dv[i] and per cell the summed demand (m3)."""
     for i in range(x.shape[0]):
@@ -37,13 +37,13 @@ def _demand(x, v, hn, speed, grad, cos_t, area, active, solid, law_id, params, d
         # the bed's slope along the flow, tan = -grad Z . v / |v| (positive downhill, negative
         # where the flow runs up an adverse slope, where the slope laws give no erosion)
         vp = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2)
-        tan_t = -(grad[i, 0] * v[i, 0] + grad[i, 1] * v[i, 1]) / vp if vp > 0.0 else 0.0
-        e = erosion_rate(law_id, hn[i], speed[i], tan_t, params)
+        tan_theta = -(grad[i, 0] * v[i, 0] + grad[i, 1] * v[i, 1]) / vp if vp > 0.0 else 0.0
+        e = erosion_rate(law_id, hn[i], speed[i], tan_theta, params)
         if e <= 0.0:
             continue
         c = jy * nx + jx
         cell_of[i] = c
-        dv[i] = e * dt * area[i] / cos_t[i]
+        dv[i] = e * dt * area[i] / cos[i]
         demand[c] += dv[i]
 
 

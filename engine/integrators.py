@@ -129,7 +129,7 @@ class Stepper:
 
 
 @njit(cache=True)
-def time_step(hsm, gp, Hw, speed, vrel, a, active, rule):
+def time_step(hsm, gp, H_mix, speed, vrel, a, active, rule):
     """The stable step before the CFL number (see the module docstring for the rules)."""
     dt = math.inf
     for i in range(hsm.shape[0]):
@@ -137,7 +137,7 @@ def time_step(hsm, gp, Hw, speed, vrel, a, active, rule):
             continue
         h = hsm[i]
         g = gp[i] if gp[i] > 0.0 else 0.0
-        H = Hw[i] if Hw[i] > 0.0 else 0.0
+        H = H_mix[i] if H_mix[i] > 0.0 else 0.0
         c = math.sqrt(g * H)
         if rule == 0:
             d1 = h / (c + vrel[i] + 1e-12)

@@ -40,7 +40,7 @@ from engine.terrain import sample_point
 @njit(parallel=True, fastmath=True, cache=True)
 def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
                      law_ids, params, rho_f, phase, buoy_H, rho_w, drained_grid,
-                     gp, fg, f, hn, cos_t, speed, grad, gn, drained):
+                     gp, fg, f, hn, cos, speed, grad, gn, drained):
     """Per node: terrain slope and curvature, normal gravity, gravity force, friction.
 
     The basal law of node i is ``law_ids[phase[i]]`` with ``params[phase[i]]``; the friction
@@ -59,7 +59,7 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
             fg[i, 1] = 0.0
             f[i] = 0.0
             hn[i] = 0.0
-            cos_t[i] = 1.0
+            cos[i] = 1.0
             speed[i] = 0.0
             grad[i, 0] = 0.0
             grad[i, 1] = 0.0
@@ -89,7 +89,7 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
         fg[i, 1] = -(g + q) * zy
         h = H[i] * c
         hn[i] = h
-        cos_t[i] = c
+        cos[i] = c
         vz = vx * zx + vy * zy
         s = math.sqrt(vx * vx + vy * vy + vz * vz)
         speed[i] = s
@@ -221,18 +221,18 @@ class Scratch:
             return
         m = self.n + (ng + max(ng // 4, 16) if ng else 0)  # room for a few more ghosts
         self.cap = m
-        self.V = np.zeros((m, 2))
-        self.vol = np.zeros(m)
-        self.HS = np.ones(m)
-        self.INV = np.zeros(m)
-        self.ACT = np.zeros(m, np.bool_)
-        self.Hall = np.zeros(m)
-        self.GP = np.zeros(m)
-        self.CW = np.zeros(m)
-        self.PH = np.zeros(m, np.int8)
-        self.PB = np.zeros(m)
-        self.PD = np.zeros(m)
-        self.NA = np.zeros(m)
+        self.v_ext = np.zeros((m, 2))
+        self.vol_ext = np.zeros(m)
+        self.hsm_ext = np.ones(m)
+        self.inv_ext = np.zeros(m)
+        self.active_ext = np.zeros(m, np.bool_)
+        self.H_ext = np.zeros(m)
+        self.gp_ext = np.zeros(m)
+        self.cw_ext = np.zeros(m)
+        self.phase_ext = np.zeros(m, np.int8)
+        self.pb_ext = np.zeros(m)
+        self.Pd_ext = np.zeros(m)
+        self.na_ext = np.zeros(m)
 
     def pairs_for(self, npairs: int):
         if npairs <= self.pcap:
@@ -302,13 +302,13 @@ class Mixture:
         s.size_for(nl.ng)
         s.pairs_for(nl.n_pairs)
         n = P.n
-        fill_real(v, P.vol, P.hsm, self.Hsum_lag, P.active, n, s.V, s.vol, s.HS, s.INV, s.ACT)
+        fill_real(v, P.vol, P.hsm, self.Hsum_lag, P.active, n, s.v_ext, s.vol_ext, s.hsm_ext, s.inv_ext, s.active_ext)
         if nl.ng:
             # ghost positions and velocities mirrored at this stage's positions
             X = nl.X
             X[:n] = x
-            mirror_ghosts(x, v, P.hsm, n, nl.src, nl.wid, self.walls, self.sup, X, s.V, s.ACT)
-            copy_ghosts(nl.src, n, s.vol, s.HS, s.INV)
+            mirror_ghosts(x, v, P.hsm, n, nl.src, nl.wid, self.walls, self.sup, X, s.v_ext, s.active_ext)
+            copy_ghosts(nl.src, n, s.vol_ext, s.hsm_ext, s.inv_ext)
             return X
         return x
 
@@ -318,14 +318,14 @@ class Mixture:
         nl = self.nl
         n = P.n
         X = self._neighbours(P, x, v)
-        sph.depth(X, s.vol, s.INV, s.HS, s.ACT, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
+        sph.depth(X, s.vol_ext, s.inv_ext, s.hsm_ext, s.active_ext, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
                   nl.off, nl.nbr, out.H, out.Hsum, s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
         self._terrain(P, x, v, P.pb, s.zeros, out)
-        s.Hall[:n] = out.H
+        s.H_ext[:n] = out.H
         if nl.ng:
-            copy_ghosts(nl.src, n, s.Hall)
-        wave_speed(out.gp, s.Hall, n, nl.src, s.GP, s.CW)
-        sph.pressure_forces(s.V, s.vol, s.Hall, s.HS, s.GP, s.CW, s.ACT, n, num.alpha, nl.off, s.cnt,
+            copy_ghosts(nl.src, n, s.H_ext)
+        wave_speed(out.gp, s.H_ext, n, nl.src, s.gp_ext, s.cw_ext)
+        sph.pressure_forces(s.v_ext, s.vol_ext, s.H_ext, s.hsm_ext, s.gp_ext, s.cw_ext, s.active_ext, n, num.alpha, nl.off, s.cnt,
                             s.pj, s.pdx, s.pdy, s.pdw, out.accp, out.dHdt, out.vrel)
         combine(out.accp, out.fg, out.grad, P.active, num.dim, out.a)
         return out
@@ -351,14 +351,14 @@ class TwoPhase(Mixture):
         nl = self.nl
         n = P.n
         X = self._neighbours(P, x, v)
-        s.PH[:n] = P.phase
+        s.phase_ext[:n] = P.phase
         # the phase pressures carry the depth-averaged excess (thesis eq. 3.164-3.169), the
         # basal laws the basal one (eq. 2.99)
         pbar = P.pbar if P.pbar is not None else P.pb
-        s.PB[:n] = pbar
+        s.pb_ext[:n] = pbar
         if nl.ng:
-            copy_ghosts(nl.src, n, s.PB, s.PH)
-        twophase.depth2(X, s.V, s.vol, s.INV, s.HS, s.PH, s.PB, s.ACT, n, num.kernel_id, num.dim, num.shepard,
+            copy_ghosts(nl.src, n, s.pb_ext, s.phase_ext)
+        twophase.depth2(X, s.v_ext, s.vol_ext, s.inv_ext, s.hsm_ext, s.phase_ext, s.pb_ext, s.active_ext, n, num.kernel_id, num.dim, num.shepard,
                         num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pb_oth,
                         s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
         twophase.fields2(out.H, out.H_oth, pbar, out.pb_oth, P.phase, n, phys.n0, out.hmix, out.por, out.dp,
@@ -368,13 +368,13 @@ class TwoPhase(Mixture):
         self._terrain(P, x, v, out.pbs, out.buoy, out)
         twophase.pressure2(out.H, out.hmix, out.por, out.dp, P.phase, out.gp, phys.rho_s, phys.rho_w, n,
                            out.Pd, out.cw, out.coef)
-        s.Hall[:n] = out.H
-        s.PD[:n] = out.Pd
-        s.NA[:n] = out.na
-        s.CW[:n] = out.cw
+        s.H_ext[:n] = out.H
+        s.Pd_ext[:n] = out.Pd
+        s.na_ext[:n] = out.na
+        s.cw_ext[:n] = out.cw
         if nl.ng:
-            copy_ghosts(nl.src, n, s.Hall, s.PD, s.NA, s.CW)
-        twophase.forces2(s.V, s.vol, s.Hall, s.HS, s.PD, s.NA, s.ACT, n, num.alpha, s.CW, nl.off, s.cnt,
+            copy_ghosts(nl.src, n, s.H_ext, s.Pd_ext, s.na_ext, s.cw_ext)
+        twophase.forces2(s.v_ext, s.vol_ext, s.H_ext, s.hsm_ext, s.Pd_ext, s.na_ext, s.active_ext, n, num.alpha, s.cw_ext, nl.off, s.cnt,
                          s.pj, s.pdx, s.pdy, s.pdw, out.accp, out.dHdt, out.vrel, out.gradn)
         add_interface(out.accp, out.coef, out.gradn, out.tmp2)
         combine(out.accp, out.fg, out.grad, P.active, num.dim, out.a)

@@ -26,7 +26,7 @@ class Increment:
 
 
 @njit(cache=True)
-def cosine_update(pb, hn, dH, cos_t, gp, c_v, rho_prime, rho_w, drained, dt, phase_mask, out):
+def cosine_update(pb, hn, dH, cos, gp, c_v, rho_prime, rho_w, drained, dt, phase_mask, out):
     """Quarter-cosine pore pressure (eq. 4.63), integrated exactly over dt:
     d(dp_b)/dt = rho' g_p dH/dt - beta dp_b,  beta = pi^2 c_v / (4 h^2); 0 where
     ``phase_mask`` is 0 (fluid nodes of a two-phase run)."""
@@ -37,7 +37,7 @@ def cosine_update(pb, hn, dH, cos_t, gp, c_v, rho_prime, rho_w, drained, dt, pha
             continue
         if drained[i]:
             # a permeable base drains the whole column in this model (thesis 5.2)
-            out[i] = -rho_w * gp[i] / cos_t[i] * h if cos_t[i] > 0 else 0.0
+            out[i] = -rho_w * gp[i] / cos[i] * h if cos[i] > 0 else 0.0
             continue
         src = rho_prime * gp[i] * dH[i]
         beta = math.pi * math.pi * c_v / (4.0 * h * h)
@@ -214,8 +214,8 @@ class FdPore:
         if two_phase:
             P.pbar = column_mean(P.p)
         self.out = np.empty_like(P.p)
-        self.cv = np.full(n, phys.c_v)
-        self.Em = np.full(n, phys.E_m)
+        self.c_v = np.full(n, phys.c_v)
+        self.E_m = np.full(n, phys.E_m)
         self.zeros = np.zeros(n)
         self.fluid = (P.phase != 0) if two_phase else None
         self.hmix = Lagged()
@@ -223,7 +223,7 @@ class FdPore:
         self.rate = np.zeros(n)
 
     def reorder(self, perm):
-        self.cv, self.Em = self.cv[perm], self.Em[perm]
+        self.c_v, self.E_m = self.c_v[perm], self.E_m[perm]
         if self.fluid is not None:
             self.fluid = self.fluid[perm]
         self.hmix.reorder(perm)
@@ -249,12 +249,12 @@ class FdPore:
             h_old = np.maximum(hmix - dHm * rhs0.cos, 0.0)
             n_old, n_new = self.porosity_change(P, rhs0, dt)
             fd_column.fd_step(P.p, h_old, hmix, n_old, n_new,
-                              self.cv, self.Em, ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
+                              self.c_v, self.E_m, ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
                               ph.fd_scheme, ph.fd_theta, self.out)
             self.out[self.fluid] = 0.0
         else:
             h_new = np.maximum(rhs0.hn + inc.dH * rhs0.cos, 0.0)
-            fd_column.fd_step(P.p, rhs0.hn, h_new, self.zeros, self.zeros, self.cv, self.Em,
+            fd_column.fd_step(P.p, rhs0.hn, h_new, self.zeros, self.zeros, self.c_v, self.E_m,
                               ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
                               ph.fd_scheme, ph.fd_theta, self.out)
         P.p, self.out = self.out, P.p
