@@ -48,13 +48,6 @@ def _hwm(pid: int) -> float:
     return float("nan")
 
 
-def _rss(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
-
-
 def api_case(redis_url: str, name: str, files: dict, scenario: dict) -> dict:
     import httpx
 

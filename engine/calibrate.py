@@ -22,7 +22,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from engine.config import load_scenario
+from engine.config import load_scenario, read_toml, set_dotted
 from engine.errors import RunoutError, ScenarioError
 
 # objective -> (what it reads from scores.json, maximise?)
@@ -84,16 +84,13 @@ def _get(d, keys):
 
 
 def set_param(raw: dict, key: str, value: float) -> None:
+    """Set a --vary key (``engine.config.set_dotted``); a friction given as mu replaces a phi_deg
+    (and the reverse), the two being one parameter."""
+    set_dotted(raw, key, value, field=f"--vary {key}")
     keys = key.split(".")
-    d = raw
-    for k in keys[:-1]:
-        d = d.setdefault(k, {})
-        if not isinstance(d, dict):
-            raise ScenarioError(f"'{k}' is not a section of the scenario", field=f"--vary {key}")
-    d[keys[-1]] = value
     other = EXCLUSIVE.get(keys[-1])
     if other and keys[0] == "model":
-        d.pop(other, None)
+        _get(raw, keys[:-1]).pop(other, None)
 
 
 def check_vary(raw: dict, base_dir: Path, v: Vary) -> None:
@@ -146,17 +143,10 @@ def plan(scenario_path: Path, varies: list[str], samples: int | None, method: st
          observed: str | None) -> tuple[dict, list[dict], list[dict[str, float]]]:
     """(base raw scenario, member raw scenarios, member parameters), everything checked: the
     scenario with its observed event and inputs (``api.inspect``), every --vary key and value."""
-    import tomllib
-
     from engine import api, gis
 
     base_dir = scenario_path.parent
-    if not scenario_path.is_file():
-        raise ScenarioError(f"file not found or unreadable: {scenario_path}", field="scenario_file")
-    try:
-        raw = tomllib.loads(scenario_path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"not valid TOML: {e}", field="scenario_file") from None
+    raw = read_toml(scenario_path)
     if observed is not None:
         if not Path(observed).is_file():
             raise ScenarioError(f"file not found: {observed}", field="--observed")

@@ -12,7 +12,7 @@ import json
 import re
 import tomllib
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -350,18 +350,35 @@ def scenario_schema() -> dict:
     return schema
 
 
+def read_toml(path: Path | str) -> dict:
+    """A scenario file's raw table; a missing file or bad TOML is a ScenarioError on ``scenario_file``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"file not found or unreadable: {path}", field="scenario_file")
+    try:
+        return tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"not valid TOML: {e}", field="scenario_file") from None
+
+
+def set_dotted(data: dict, dotted: str, value: Any, field: str | None = None) -> None:
+    """Set ``a.b.c = value`` in a raw scenario table, making the sections that are missing; a
+    key on the way that is not a section is a ScenarioError on ``field`` (default ``dotted``)."""
+    keys = dotted.split(".")
+    d = data
+    for k in keys[:-1]:
+        nxt = d.get(k)
+        if nxt is None:
+            nxt = d[k] = {}
+        if not isinstance(nxt, dict):
+            raise ScenarioError(f"'{k}' is not a section", field=field or dotted)
+        d = nxt
+    d[keys[-1]] = value
+
+
 def load_scenario(source: dict | str | Path, base_dir: Path | str | None = None) -> Scenario:
     """Validate a scenario from a TOML path or a dict; errors name the dotted key."""
-    if isinstance(source, (str, Path)) and not isinstance(source, dict):
-        path = Path(source)
-        if not path.is_file():
-            raise ScenarioError(f"file not found or unreadable: {path}", field="scenario_file")
-        try:
-            data = tomllib.loads(path.read_text())
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-            raise ScenarioError(f"not valid TOML: {e}", field="scenario_file") from None
-    else:
-        data = source
+    data = read_toml(source) if isinstance(source, (str, Path)) else source
     try:
         return Scenario.model_validate(data)
     except ValidationError as e:

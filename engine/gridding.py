@@ -184,10 +184,13 @@ class Gridder:
         self.cos_grid = 1.0 / np.sqrt(1.0 + ter.derivs[1] ** 2 + ter.derivs[2] ** 2)
         self.floor = float(ter.dx) if floor is None else float(floor)
         self.block = None
+        self._b = np.empty(0)  # the gridding lengths, kept between calls
 
     def lengths(self, x, hsm, active) -> np.ndarray:
         """The gridding length b_j of every node (the module's rule)."""
-        b = np.empty(x.shape[0])
+        if self._b.shape[0] != x.shape[0]:
+            self._b = np.empty(x.shape[0])
+        b = self._b
         if not active.any():
             b[:] = hsm
             return b

@@ -87,13 +87,17 @@ class Recorder:
         self.last: dict = {}
         self.rows: list[dict] = []
         self.last_snap: dict | None = None
+        self._stepped_t: float | None = None  # the time of the last ``step``
         self.erosion = None
         if sink is not None:
             sink.start(ter, dim)
 
     # ------------------------------------------------------------------ gridding
     def grid(self, snap: dict) -> dict:
-        """The grids of one snapshot (``engine.gridding``), and its peaks folded in."""
+        """The grids of one snapshot (``engine.gridding``), and its peaks folded in. At an output
+        time the solver has just called ``step`` on the same state: its sums are used as they are."""
+        if snap["t"] == self._stepped_t:
+            return self.gridder.fields()
         act = snap["active"] & (snap["H"] > 0)
         phase = snap.get("phase")
         pore = np.ones(act.shape[0], np.bool_) if phase is None else (phase == 0)
@@ -117,6 +121,7 @@ class Recorder:
         pore = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
         self.gridder.accumulate(P.x, P.vol, P.hsm, e.speed, P.pb, p_rel, act, pore)
         self._fold_peaks()
+        self._stepped_t = t
 
     # ------------------------------------------------------------------ per output time
     def front_distance(self, x: np.ndarray) -> np.ndarray:

@@ -193,7 +193,7 @@ class Observer:
     ``on_output`` with a ``step(P, rhs, t)`` method is also called every step."""
 
     def __init__(self, phys, num, end_time, output_interval, on_output):
-        self.rho, self.num, self.phys = phys.rho, num, phys
+        self.num, self.phys = num, phys
         self.end, self.dt_out, self.on_output = end_time, output_interval, on_output
         self.on_step = getattr(on_output, "step", None)  # e.g. the recorder's peak rasters
         self.next_out = 0.0
@@ -218,7 +218,7 @@ class Observer:
                         "eq. 4.53 amplifies the noise of the porosity rate, try "
                         "pore_pressure.porosity_source = false")
             raise NumericalInstability(f"non-finite state at t = {t:.4g} s (step {n_steps}){hint}")
-        ke *= self.rho
+        ke *= self.phys.rho
         self.peak_ke = max(self.peak_ke, ke)
         if self.on_step is not None:
             self.on_step(P, rhs, t)

@@ -180,37 +180,6 @@ def mix_velocities(x, v, vol, H, hsm, active, phase, nreal, kernel_id, dim, c_la
         out[i, 1] = (vyi + f * by) / (1.0 + f)
 
 
-@njit(parallel=True, fastmath=True, cache=True)
-def interpolate(x, nq, xs, vol, hsm, values, kernel_id, dim,
-                start, index, xmin, ymin, size, ncx, ncy, reach, out_sum, out_w):
-    """At query points x[:nq]: out_sum = sum_j M_j W values_j ; out_w = sum_j M_j W."""
-    sup = support(kernel_id)
-    nv = values.shape[1]
-    for i in prange(nq):
-        for c in range(nv):
-            out_sum[i, c] = 0.0
-        out_w[i] = 0.0
-        xi = x[i, 0]
-        yi = x[i, 1]
-        ix = int(math.floor((xi - xmin) / size))
-        iy = int(math.floor((yi - ymin) / size))
-        for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
-            for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
-                if cx < 0 or cy < 0:
-                    continue
-                cc = cy * ncx + cx
-                for k in range(start[cc], start[cc + 1]):
-                    j = index[k]
-                    dx = xi - xs[j, 0]
-                    dy = yi - xs[j, 1]
-                    r = math.sqrt(dx * dx + dy * dy)
-                    if r < sup * hsm[j]:
-                        w = vol[j] * W(kernel_id, r, hsm[j], dim)
-                        out_w[i] += w
-                        for c in range(nv):
-                            out_sum[i, c] += w * values[j, c]
-
-
 @njit(cache=True)
 def enforce_walls(x_old, x_new, v, active, walls):
     """Particles that crossed a wall segment within the step are put back and lose the

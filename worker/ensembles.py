@@ -140,16 +140,10 @@ def _get(d: Any, path: list[str]) -> Any:
 
 
 def set_path(data: dict, dotted: str, value: Any) -> None:
-    keys = dotted.split(".")
-    d = data
-    for k in keys[:-1]:
-        nxt = d.get(k)
-        if nxt is None:
-            nxt = d[k] = {}
-        if not isinstance(nxt, dict):
-            raise ScenarioError(f"'{k}' is not a section", field=dotted)
-        d = nxt
-    d[keys[-1]] = value
+    """Set a member's swept value at its dotted scenario path (``engine.config.set_dotted``)."""
+    from engine.config import set_dotted
+
+    set_dotted(data, dotted, value)
 
 
 def _grid_point(sweeps: dict[str, list[float]], keys: list[str], i: int) -> dict[str, float]:
