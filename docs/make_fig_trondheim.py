@@ -41,7 +41,7 @@ def run(case, keep=False, suffix=""):
             rec(s)
             if keep and s["p_column"] is not None:
                 solid = np.ones(s["x"].shape[0], bool) if s["phase"] is None else s["phase"] == 0
-                cols.append((s["t"], s["x"][solid], s["h_mix"][solid], s["p_column"][solid]))
+                cols.append((s["t"], s["x"][solid], s["hn_mix"][solid], s["p_column"][solid]))
 
     on_out = On()
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.config import Scenario, c_v_of
+from engine.config import Scenario, c_v_of, oedometric_modulus
 from engine.fd_column import INIT_PROFILES
 from engine.kernels import KERNELS, lattice_sum
 from engine.law_params import DRAG, EROSION, RHEOLOGY, ManningParams
@@ -62,9 +62,9 @@ def prepare(scn: Scenario, scene: Scene):
     dim = scn.scenario.dimension
     mat = scn.material
     r = scn.release
-    n = 1.0 - r.solid_fraction
-    rho = r.solid_fraction * mat.rho_s + n * mat.rho_w
-    saturated = mat.saturated if mat.saturated is not None else (n > 0 and mat.rho_w > 0)
+    por0 = 1.0 - r.solid_fraction
+    rho = r.solid_fraction * mat.rho_s + por0 * mat.rho_w
+    saturated = mat.saturated if mat.saturated is not None else (por0 > 0 and mat.rho_w > 0)
     rho_b = rho - mat.rho_w if saturated else rho
     lp = scn.model.rheology
     law = LAWS[lp.law]
@@ -72,8 +72,7 @@ def prepare(scn: Scenario, scene: Scene):
     choice = model_choice(scn, scene)
     pp = scn.model.pore_pressure
     c_v = c_v_of(scn, drag_conductivity(scn))
-    alpha = (1 + pp.nu) / (3 * (1 - pp.nu))
-    E_m = pp.k_v / alpha if pp.k_v is not None else 0.0
+    E_m = oedometric_modulus(pp)
     scheme = {"ftcs": 0, "theta": 1, "cn": 1, "auto": 2}[pp.scheme]
     phys = Physics(g=mat.g, rho=rho, rho_b=rho_b, rho_w=mat.rho_w, law_id=law.law_id, law_params=params,
                    curvature=scn.model.curvature, pore_model=choice["pore_pressure"], c_v=c_v, E_m=E_m,
@@ -105,7 +104,7 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
     """Solid and fluid node sets on the release lattice; per-phase laws and the drag law."""
     mat = scn.material
     r = scn.release
-    n = 1.0 - r.solid_fraction
+    por0 = 1.0 - r.solid_fraction
     rho = phys.rho
     cos = scene.h0 / scene.H0
     fl = scn.model.fluid_rheology or ManningParams(n=0.02)
@@ -122,17 +121,17 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
     phys.params2 = P2
     phys.rho_f = np.array([mat.rho_s, mat.rho_w])
     phys.rho_s = mat.rho_s
-    phys.n0 = n
+    phys.por0 = por0
     drag = scn.model.interaction
     phys.drag_law = DRAG[drag.law].law_id
     phys.drag_params = DRAG.pack(drag, mat.rho_s, mat.rho_w, mat.g)
     Ns = scene.n
     area = scene.vol / scene.H0
-    Hs = (1.0 - n) * scene.H0
-    Hw = n * scene.H0 + r.fluid_depth / cos
+    H_s = (1.0 - por0) * scene.H0
+    H_w = por0 * scene.H0 + r.fluid_depth / cos
     x = np.concatenate((scene.x, scene.x))
-    vol = np.concatenate((area * Hs, area * Hw))
-    H = np.concatenate((Hs, Hw))
+    vol = np.concatenate((area * H_s, area * H_w))
+    H = np.concatenate((H_s, H_w))
     phase = np.concatenate((np.zeros(Ns, np.int8), np.ones(Ns, np.int8)))
     pb = np.zeros(2 * Ns)
     if choice["pore_pressure"] != "none":
@@ -150,9 +149,9 @@ def make_entrainment(scn: Scenario, scene: Scene):
     law = EROSION[scn.model.erosion.law]
     if law.name == "none" or scene.erodible is None:
         return None
-    p = EROSION.pack(scn.model.erosion, scn.material.rho_s, scn.material.rho_w, scn.material.g)
-    n_bed = 1.0 - scn.release.solid_fraction
-    return Entrainment(scene.terrain, scene.erodible, law.law_id, p, bed_porosity=n_bed)
+    params = EROSION.pack(scn.model.erosion, scn.material.rho_s, scn.material.rho_w, scn.material.g)
+    por_bed = 1.0 - scn.release.solid_fraction
+    return Entrainment(scene.terrain, scene.erodible, law.law_id, params, por_bed=por_bed)
 
 
 def prepare_integrator(scn):

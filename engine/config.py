@@ -412,6 +412,14 @@ def canonical_json(scn: Scenario) -> str:
     return json.dumps(scn.model_dump(mode="json", by_alias=True), sort_keys=True, separators=(",", ":"))
 
 
+def oedometric_modulus(pp: PorePressureSection) -> float:
+    """E_m = k_v / alpha_oed with alpha_oed = (1 + nu) / (3 (1 - nu)) (eq. 2.9-2.10); 0 without k_v."""
+    if pp.k_v is None:
+        return 0.0
+    alpha_oed = (1 + pp.nu) / (3 * (1 - pp.nu))
+    return pp.k_v / alpha_oed
+
+
 def c_v_of(scn: Scenario, K_default: float | None) -> float:
     """Consolidation coefficient c_v = K E_m / (rho_w g), E_m = k_v / alpha (docs/model.md section 6)."""
     pp = scn.model.pore_pressure
@@ -420,8 +428,7 @@ def c_v_of(scn: Scenario, K_default: float | None) -> float:
     K = pp.K if pp.K is not None else K_default
     if pp.k_v is None or K is None:
         return 0.0
-    alpha = (1 + pp.nu) / (3 * (1 - pp.nu))
-    E_m = pp.k_v / alpha
+    E_m = oedometric_modulus(pp)
     rho_w = scn.material.rho_w if scn.material.rho_w > 0 else 1000.0
     return K * E_m / (rho_w * scn.material.g)
 

@@ -66,7 +66,7 @@ class Entrainment:
     on (the solver is given ``entrainment.terrain``), while the scene's DTM stays the
     original for the outputs."""
 
-    def __init__(self, terrain, erodible: np.ndarray, law_id: int, params: np.ndarray, bed_porosity: float = 0.0):
+    def __init__(self, terrain, erodible: np.ndarray, law_id: int, params: np.ndarray, por_bed: float = 0.0):
         terrain = dataclasses.replace(terrain, z=terrain.z.copy(), walls=list(terrain.walls),
                                       derivs=None)
         self.ter = terrain
@@ -81,13 +81,13 @@ class Entrainment:
             self.cell_area = terrain.dx  # 1D: volume per unit width
         self.volume_eroded = 0.0
         self.volume_added_phase = [0.0, 0.0]  # what joined the solid (or mixture) and fluid nodes
-        self.bed_porosity = bed_porosity  # two-phase: the pore water of the bed joins the fluid nodes
+        self.por_bed = por_bed  # two-phase: the pore water of the bed joins the fluid nodes
 
     @property
     def terrain(self):
         return self.ter
 
-    def __call__(self, P, e, dt):
+    def __call__(self, P, rhs0, dt):
         ter = self.ter
         ny, nx = ter.z.shape
         area = np.where(P.H > 0, P.vol / np.maximum(P.H, 1e-300), 0.0)
@@ -95,7 +95,7 @@ class Entrainment:
         dv = np.zeros(P.n)
         cell = np.full(P.n, -1, np.int64)
         demand = np.zeros(ny * nx)
-        _demand(P.x, P.v, e.hn, e.speed, e.grad, e.cos, area, P.active, solid, self.law_id, self.params, dt,
+        _demand(P.x, P.v, rhs0.hn, rhs0.speed, rhs0.grad, rhs0.cos, area, P.active, solid, self.law_id, self.params, dt,
                 ter.x0, ter.y0, ter.dx, ter.dy, ny, nx, cell, dv, demand)
         if not dv.any():
             return
@@ -107,18 +107,18 @@ class Entrainment:
         self.eroded += dz
         ter.z = ter.z - dz
         ter.update_derivatives()
-        dM = dv
-        if P.phase is not None and self.bed_porosity > 0:
-            dM = _split_two_phase(P, ter, dv, cell, ny * nx, self.bed_porosity)
-        Mn = P.vol + dM
+        dvol = dv
+        if P.phase is not None and self.por_bed > 0:
+            dvol = _split_two_phase(P, ter, dv, cell, ny * nx, self.por_bed)
+        vol_new = P.vol + dvol
         if P.phase is None:
-            self.volume_added_phase[0] += float(dM.sum())
+            self.volume_added_phase[0] += float(dvol.sum())
         else:
             for ph in (0, 1):
-                self.volume_added_phase[ph] += float(dM[P.phase == ph].sum())
-        P.v = P.v * (P.vol / Mn)[:, None]  # entrained material joins at rest
-        P.vol = Mn
-        P.H = P.H + dM / np.maximum(area, 1e-300)
+                self.volume_added_phase[ph] += float(dvol[P.phase == ph].sum())
+        P.v = P.v * (P.vol / vol_new)[:, None]  # entrained material joins at rest
+        P.vol = vol_new
+        P.H = P.H + dvol / np.maximum(area, 1e-300)
         self.volume_eroded += float(dv.sum())
 
     def erosion_depth(self) -> np.ndarray:
@@ -126,24 +126,24 @@ class Entrainment:
         return self.eroded * self.cos
 
 
-def _split_two_phase(P, ter, dv, cell, ncell, n_bed):
-    """Two phases: the solid node keeps the grains (1 - n_bed) dv; the pore water n_bed dv of
+def _split_two_phase(P, ter, dv, cell, ncell, por_bed):
+    """Two phases: the solid node keeps the grains (1 - por_bed) dv; the pore water por_bed dv of
     each DTM cell goes to the fluid nodes in that cell, in proportion to their volumes, or to
     the nearest fluid node where the cell holds none. Returns the volume added per node."""
-    dM = np.zeros(P.n)
+    dvol = np.zeros(P.n)
     solid = P.phase == 0
     water = np.zeros(ncell)
-    np.add.at(water, cell[solid & (cell >= 0)], n_bed * dv[solid & (cell >= 0)])
-    dM[solid] = (1.0 - n_bed) * dv[solid]
+    np.add.at(water, cell[solid & (cell >= 0)], por_bed * dv[solid & (cell >= 0)])
+    dvol[solid] = (1.0 - por_bed) * dv[solid]
     fluid = (P.phase == 1) & P.active
     if fluid.any():
         fx = P.x[fluid]
         ter_cells = _cells_of(ter, fx)
-        Mf = P.vol[fluid]
+        vol_f = P.vol[fluid]
         tot = np.zeros(ncell)
-        np.add.at(tot, ter_cells, Mf)
-        share = np.where(tot[ter_cells] > 0, Mf / np.maximum(tot[ter_cells], 1e-300), 0.0)
-        dM[np.nonzero(fluid)[0]] += water[ter_cells] * share
+        np.add.at(tot, ter_cells, vol_f)
+        share = np.where(tot[ter_cells] > 0, vol_f / np.maximum(tot[ter_cells], 1e-300), 0.0)
+        dvol[np.nonzero(fluid)[0]] += water[ter_cells] * share
         left = np.where(tot > 0, 0.0, water)
     else:
         left = water
@@ -162,10 +162,10 @@ def _split_two_phase(P, ter, dv, cell, ncell, n_bed):
 
             fidx = np.nonzero(fluid)[0]
             _, k = cKDTree(P.x[fidx]).query(P.x[idx[sel]])
-            np.add.at(dM, fidx[k], w[sel])
+            np.add.at(dvol, fidx[k], w[sel])
         else:
-            dM[idx[sel]] += w[sel]
-    return dM
+            dvol[idx[sel]] += w[sel]
+    return dvol
 
 
 def _cells_of(ter, x):

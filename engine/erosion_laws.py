@@ -2,9 +2,9 @@
 
 Every erosion law shares one signature::
 
-    e_R = erosion(h, speed, tan_theta, params) -> float   # erosion rate, m/s, >= 0
+    e_R = erosion(hn, speed, tan_theta, params) -> float   # erosion rate, m/s, >= 0
 
-* ``h``          flow depth (m), > 0
+* ``hn``         flow depth normal to the bed (m), > 0
 * ``speed``      depth-averaged speed (m/s), >= 0
 * ``tan_theta``  tangent of the bed slope along the flow, positive downhill; the slope laws
                  (Egashira, Blanc) give 0 for a flat or adverse bed
@@ -13,7 +13,7 @@ Every erosion law shares one signature::
                  ``params[3:]`` the law's own parameters in the order of its ``Params`` model.
 
 ``e_R = -dZ/dt`` is positive when the bed is lowered (eq. 2.115); the node's volume grows by
-``e_R vol / h`` (eq. 4.50) and the entrained mass joins at rest. Where there is no erodible
+``e_R vol / hn`` (eq. 4.50) and the entrained mass joins at rest. Where there is no erodible
 layer left the solver does not call the law. The laws and their parameter
 models are the table ``engine.law_params.EROSION``; ``EROSION_LAWS`` binds each to its kernel
 and ``law_id`` selects the branch of the Numba dispatcher ``erosion_rate``.
@@ -36,7 +36,7 @@ E0 = EROSION.first
 
 
 @njit(cache=True, fastmath=False)
-def erosion_none(h, speed, tan_theta, params):
+def erosion_none(hn, speed, tan_theta, params):
     return 0.0
 
 
@@ -52,8 +52,8 @@ def hungr_Es(V0: float, Vf: float, l: float) -> float:
 
 
 @njit(cache=True, fastmath=False)
-def erosion_hungr(h, speed, tan_theta, params):
-    return params[E0] * h * speed
+def erosion_hungr(hn, speed, tan_theta, params):
+    return params[E0] * hn * speed
 
 
 # --------------------------------------------------------------------------- egashira
@@ -67,7 +67,7 @@ def egashira_tan_theta_e(params):
 
 
 @njit(cache=True, fastmath=False)
-def erosion_egashira(h, speed, tan_theta, params):
+def erosion_egashira(hn, speed, tan_theta, params):
     te = egashira_tan_theta_e(params)
     if not tan_theta > te:
         return 0.0
@@ -79,10 +79,10 @@ def erosion_egashira(h, speed, tan_theta, params):
 
 
 @njit(cache=True, fastmath=False)
-def erosion_blanc(h, speed, tan_theta, params):
+def erosion_blanc(hn, speed, tan_theta, params):
     if not tan_theta > 0.0:
         return 0.0
-    return params[E0] * h * speed * tan_theta**2.5
+    return params[E0] * hn * speed * tan_theta**2.5
 
 
 # --------------------------------------------------------------------------- registry
@@ -100,14 +100,14 @@ BLANC = _ID["blanc"]
 
 
 @njit(cache=True)
-def erosion_rate(law_id, h, speed, tan_theta, params):
+def erosion_rate(law_id, hn, speed, tan_theta, params):
     """Dispatch by ``law_id`` (the ids of ``engine.law_params.EROSION``): the erosion rate e_R (m/s)."""
     if law_id == NO_EROSION:
-        return erosion_none(h, speed, tan_theta, params)
+        return erosion_none(hn, speed, tan_theta, params)
     elif law_id == HUNGR:
-        return erosion_hungr(h, speed, tan_theta, params)
+        return erosion_hungr(hn, speed, tan_theta, params)
     elif law_id == EGASHIRA:
-        return erosion_egashira(h, speed, tan_theta, params)
+        return erosion_egashira(hn, speed, tan_theta, params)
     elif law_id == BLANC:
-        return erosion_blanc(h, speed, tan_theta, params)
+        return erosion_blanc(hn, speed, tan_theta, params)
     return np.nan

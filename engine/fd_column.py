@@ -121,18 +121,18 @@ def _thomas_into(r_imp, drained, cp, d, out_row):
 @njit(cache=True)
 def _column_step(
     p_row,
-    h_old,
-    h_new,
-    n_old,
-    n_new,
+    hn_old,
+    hn_new,
+    por_old,
+    por_new,
     c_v,
-    e_m,
-    rho_prime_g,
-    rho_w_g,
+    E_m,
+    rho_b_gn,
+    rho_w_gn,
     drained,
     dt,
     scheme,
-    theta,
+    fd_theta,
     cp,
     d,
     out_row,
@@ -140,52 +140,52 @@ def _column_step(
     """One step of one node's column; ``cp``, ``d`` are scratch of length >= nz."""
     nz = p_row.shape[0]
     dz = 1.0 / (nz - 1)
-    if h_new < H_MIN:
-        hb = max(h_new, 0.0)
+    if hn_new < H_MIN:
+        hn_pos = max(hn_new, 0.0)
         for k in range(nz):
-            out_row[k] = -rho_w_g * hb * (1.0 - k * dz) if drained else 0.0
+            out_row[k] = -rho_w_gn * hn_pos * (1.0 - k * dz) if drained else 0.0
         return
-    r = c_v * dt / (h_new * h_new * dz * dz)
+    r = c_v * dt / (hn_new * hn_new * dz * dz)
     if scheme == FTCS:
-        th = 0.0
+        theta_i = 0.0
     elif scheme == THETA:
-        th = theta
+        theta_i = fd_theta
     elif r <= 0.5:
-        th = 0.0
-    elif r * (1.0 - theta) <= 0.5:
-        th = theta
+        theta_i = 0.0
+    elif r * (1.0 - fd_theta) <= 0.5:
+        theta_i = fd_theta
     else:
-        th = 1.0
-    s_h = rho_prime_g * (h_new - h_old)
+        theta_i = 1.0
+    s_h = rho_b_gn * (hn_new - hn_old)
     s_n = 0.0
-    if n_new != n_old:
+    if por_new != por_old:
         # exact step integral of -E_m/(1-n) dn/dt
-        s_n = e_m * math.log1p(-(n_new - n_old) / (1.0 - n_old))
-    p_base = -rho_w_g * h_new
-    _explicit_rhs(p_row, (1.0 - th) * r, s_h, s_n, drained, p_base, dz, d)
-    if th == 0.0:
+        s_n = E_m * math.log1p(-(por_new - por_old) / (1.0 - por_old))
+    p_base = -rho_w_gn * hn_new
+    _explicit_rhs(p_row, (1.0 - theta_i) * r, s_h, s_n, drained, p_base, dz, d)
+    if theta_i == 0.0:
         for k in range(nz - 1):
             out_row[k] = d[k]
         out_row[nz - 1] = 0.0
     else:
-        _thomas_into(th * r, drained, cp, d, out_row)
+        _thomas_into(theta_i * r, drained, cp, d, out_row)
 
 
 @njit(cache=True, parallel=True)
 def fd_step(
     p,
-    h_old,
-    h_new,
-    n_old,
-    n_new,
+    hn_old,
+    hn_new,
+    por_old,
+    por_new,
     c_v,
     E_m,
-    rho_prime_g,
-    rho_w_g,
+    rho_b_gn,
+    rho_w_gn,
     drained,
     dt,
     scheme,
-    theta,
+    fd_theta,
     out,
 ):
     """Advance every node's pore-pressure column by one step ``dt`` (thesis eq. 4.53, 5.2).
@@ -195,20 +195,20 @@ def fd_step(
     p : float64 (N, nz)
         Excess pore pressure ``Delta p_w`` (Pa) at the start of the step; ``p[:, 0]`` base,
         ``p[:, nz-1]`` surface. nz >= 2.
-    h_old, h_new : float64 (N,)
-        Normal column depth ``h`` (m) before and after the step; ``dh/dt = (h_new - h_old)/dt``.
-        The diffusion coefficient uses ``h_new``. Columns with ``h_new < H_MIN`` are set to
+    hn_old, hn_new : float64 (N,)
+        Normal column depth ``h`` (m) before and after the step; ``dh/dt = (hn_new - hn_old)/dt``.
+        The diffusion coefficient uses ``hn_new``. Columns with ``hn_new < H_MIN`` are set to
         equilibrium.
-    n_old, n_new : float64 (N,)
+    por_old, por_new : float64 (N,)
         Porosity ``n`` (-), 0 <= n < 1, before and after the step (third term of eq. 4.53).
     c_v : float64 (N,)
         Consolidation coefficient ``c_v = k_w E_m`` (m2/s), >= 0 (eq. 2.10, 3.196).
     E_m : float64 (N,)
         Oedometric modulus ``E_m`` (Pa), >= 0.
-    rho_prime_g : float64 (N,)
+    rho_b_gn : float64 (N,)
         ``rho' g_n`` (Pa/m): buoyant (submerged) unit weight along the bed normal, the
         height-change source of eq. 4.53.
-    rho_w_g : float64 (N,)
+    rho_w_gn : float64 (N,)
         ``rho_w g_n`` (Pa/m): unit weight of the pore fluid; drained base value
         ``p[0] = -rho_w g_n h`` (eq. 5.2).
     drained : bool (N,)
@@ -218,7 +218,7 @@ def fd_step(
         Time step (s), >= 0.
     scheme : int
         ``FTCS`` (0), ``THETA`` (1) or ``AUTO`` (2); see the module docstring for the rule.
-    theta : float
+    fd_theta : float
         Implicitness in [0, 1] of the theta scheme (0.5 Crank-Nicolson, 1 implicit Euler);
         used by ``THETA`` as given and by ``AUTO`` inside its positivity bound.
     out : float64 (N, nz)
@@ -226,33 +226,33 @@ def fd_step(
     """
     if scheme < 0 or scheme > 2:
         raise ValueError("fd_step: scheme must be 0 (FTCS), 1 (THETA) or 2 (AUTO)")
-    if not (theta >= 0.0 and theta <= 1.0):
+    if not (fd_theta >= 0.0 and fd_theta <= 1.0):
         raise ValueError("fd_step: theta must lie in [0, 1]")
-    n = p.shape[0]
+    nnode = p.shape[0]
     nz = p.shape[1]
     if nz < 2:
         raise ValueError("fd_step: nz must be >= 2")
-    nchunks = (n + _CHUNK - 1) // _CHUNK
+    nchunks = (nnode + _CHUNK - 1) // _CHUNK
     for c in prange(nchunks):
         cp = np.empty(nz)
         d = np.empty(nz)
         i0 = c * _CHUNK
-        i1 = min(i0 + _CHUNK, n)
+        i1 = min(i0 + _CHUNK, nnode)
         for i in range(i0, i1):
             _column_step(
                 p[i],
-                h_old[i],
-                h_new[i],
-                n_old[i],
-                n_new[i],
+                hn_old[i],
+                hn_new[i],
+                por_old[i],
+                por_new[i],
                 c_v[i],
                 E_m[i],
-                rho_prime_g[i],
-                rho_w_g[i],
+                rho_b_gn[i],
+                rho_w_gn[i],
                 drained[i],
                 dt,
                 scheme,
-                theta,
+                fd_theta,
                 cp,
                 d,
                 out[i],
@@ -263,7 +263,7 @@ def fd_step(
 def basal_excess(p, out):
     """Basal excess pore pressure ``Delta p_w^b = p[:, 0]`` (Pa) into ``out`` (N,).
 
-    This is the value fed to the basal friction laws (``p_b``, docs/model.md section 4).
+    This is the value fed to the basal friction laws (``pb``, docs/model.md section 4).
     """
     for i in prange(p.shape[0]):
         out[i] = p[i, 0]
@@ -278,7 +278,7 @@ def basal(p):
 
 
 @njit(cache=True)
-def ftcs_stable_dt(h, c_v, nz):
+def ftcs_stable_dt(hn, c_v, nz):
     """Largest stable FTCS step (s): ``min_i h_i^2 dzeta^2 / (2 c_v,i)``.
 
     h (N,) depths (m), c_v (N,) consolidation coefficients (m2/s), nz points per column.
@@ -287,9 +287,9 @@ def ftcs_stable_dt(h, c_v, nz):
     """
     dz = 1.0 / (nz - 1)
     best = np.inf
-    for i in range(h.shape[0]):
-        if c_v[i] > 0.0 and h[i] >= H_MIN:
-            best = min(best, h[i] * h[i] * dz * dz / (2.0 * c_v[i]))
+    for i in range(hn.shape[0]):
+        if c_v[i] > 0.0 and hn[i] >= H_MIN:
+            best = min(best, hn[i] * hn[i] * dz * dz / (2.0 * c_v[i]))
     return best
 
 

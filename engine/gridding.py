@@ -54,10 +54,10 @@ def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, siz
         rmax = ISOLATED * max(hsm[i], floor)
         for m in range(k):
             best[m] = np.inf
-        xi = x[i, 0]
-        yi = x[i, 1]
-        ix = min(max(int((xi - xmin) / size), 0), ncx - 1)
-        iy = min(max(int((yi - ymin) / size), 0), ncy - 1)
+        x_i = x[i, 0]
+        y_i = x[i, 1]
+        ix = min(max(int((x_i - xmin) / size), 0), ncx - 1)
+        iy = min(max(int((y_i - ymin) / size), 0), ncy - 1)
         ring = 0
         while True:
             for cy in range(iy - ring, iy + ring + 1):
@@ -73,8 +73,8 @@ def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, siz
                             j = index[kk]
                             if j == i:
                                 continue
-                            dx = xi - x[j, 0]
-                            dy = yi - x[j, 1]
+                            dx = x_i - x[j, 0]
+                            dy = y_i - x[j, 1]
                             d2 = dx * dx + dy * dy
                             if d2 < best[k - 1]:
                                 m = k - 1
@@ -95,7 +95,7 @@ def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, siz
 
 
 @njit(cache=True)
-def scatter(x, vol, b, speed, pb, prel, active, pore, kernel_id, dim, x0, y0, dx, dy,
+def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, dx, dy,
             ix0, ix1, iy0, iy1, Wa, Sv, Wp, Sp, Sr):
     """Zero the block [iy0:iy1+1, ix0:ix1+1] of the sums, then add every active node:
     Wa = sum vol W, Sv = sum vol W speed over all nodes; Wp, Sp, Sr = sum vol W, sum vol W pb,
@@ -136,12 +136,12 @@ def scatter(x, vol, b, speed, pb, prel, active, pore, kernel_id, dim, x0, y0, dx
                 if pore[j]:
                     Wp[cy, cx] += w
                     Sp[cy, cx] += w * pb[j]
-                    Sr[cy, cx] += w * prel[j]
+                    Sr[cy, cx] += w * p_rel[j]
 
 
 @njit(cache=True)
 def update_peaks(ix0, ix1, iy0, iy1, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, threshold,
-                 max_depth, max_speed, max_pb, max_prel):
+                 max_depth, max_speed, max_pb, max_p_rel):
     """The running maxima over the block: depth everywhere; speed where the depth reaches
     ``threshold`` (where the flow counts as present); the pore pressures where it is wet
     (depth above ``dry``)."""
@@ -150,20 +150,20 @@ def update_peaks(ix0, ix1, iy0, iy1, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, t
             w = Wa[iy, ix]
             if w <= 0.0:
                 continue
-            h = w * scale * cos_grid[iy, ix]
-            if h > max_depth[iy, ix]:
-                max_depth[iy, ix] = h
-            if h >= threshold:
+            hn = w * scale * cos_grid[iy, ix]
+            if hn > max_depth[iy, ix]:
+                max_depth[iy, ix] = hn
+            if hn >= threshold:
                 v = Sv[iy, ix] / w
                 if v > max_speed[iy, ix]:
                     max_speed[iy, ix] = v
-            if h > dry and Wp[iy, ix] > 0.0:
+            if hn > dry and Wp[iy, ix] > 0.0:
                 p = Sp[iy, ix] / Wp[iy, ix]
                 if p > max_pb[iy, ix]:
                     max_pb[iy, ix] = p
                 p = Sr[iy, ix] / Wp[iy, ix]
-                if p > max_prel[iy, ix]:
-                    max_prel[iy, ix] = p
+                if p > max_p_rel[iy, ix]:
+                    max_p_rel[iy, ix] = p
 
 
 class Gridder:
@@ -203,7 +203,7 @@ class Gridder:
                      cl.xmin, cl.ymin, cl.size, cl.ncx, cl.ncy, b)
         return b
 
-    def accumulate(self, x, vol, hsm, speed, pb, prel, active, pore) -> bool:
+    def accumulate(self, x, vol, hsm, speed, pb, p_rel, active, pore) -> bool:
         """Scatter the nodes into the sums; False when no node is active (nothing gridded)."""
         act = active & (vol > 0)
         if not act.any():
@@ -225,7 +225,7 @@ class Gridder:
             self.block = None
             return False
         self.block = (ix0, ix1, iy0, iy1)
-        scatter(x, vol, b, speed, pb, prel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,
+        scatter(x, vol, b, speed, pb, p_rel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,
                 ter.dx, ter.dy, ix0, ix1, iy0, iy1, self.Wa, self.Sv, self.Wp, self.Sp, self.Sr)
         return True
 
@@ -253,10 +253,10 @@ class Gridder:
             out[k][dry] = 0.0
         return out
 
-    def peaks(self, threshold, max_depth, max_speed, max_pb, max_prel) -> None:
+    def peaks(self, threshold, max_depth, max_speed, max_pb, max_p_rel) -> None:
         """Fold the last ``accumulate`` into the running maxima (see ``update_peaks``)."""
         if self.block is None:
             return
         ix0, ix1, iy0, iy1 = self.block
         update_peaks(ix0, ix1, iy0, iy1, self.Wa, self.Sv, self.Wp, self.Sp, self.Sr, self.scale,
-                     self.cos_grid, self.DRY, threshold, max_depth, max_speed, max_pb, max_prel)
+                     self.cos_grid, self.DRY, threshold, max_depth, max_speed, max_pb, max_p_rel)

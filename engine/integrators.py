@@ -15,9 +15,9 @@ its driving force stays exactly at rest (no creep), and a moving node stops when
 friction impulse exceeds its momentum, which is how deposits form. For smooth motion the
 scheme reduces to the plain Runge-Kutta method of the tableau.
 
-Time step (``numerics.time_step``), with ``h`` the smoothing length, ``c = sqrt(g_p H)`` the
-wave speed of the mixture depth, ``s`` the node's speed, ``w`` its largest relative speed
-to a neighbour and ``a`` its acceleration, times the CFL number:
+Time step (``numerics.time_step``), with ``h`` the smoothing length (``hsm``), ``c = sqrt(g_p H)`` the
+wave speed of the mixture depth (``cw``), ``s`` the node's speed, ``w`` its largest relative
+speed to a neighbour (``vrel``) and ``a`` its acceleration, times the CFL number:
 
 * ``thesis`` (eq. 4.76, with the force condition ``sqrt(h / |a|)`` added, which eq. 4.76
   does not have): ``min(h / (s + c), h / (2 w), sqrt(h / |a|))``;
@@ -81,15 +81,15 @@ def stage(x0, v0, Vst, Ast, Fst, Dst, coef, nst, dt, derivs, tx0, ty0, tdx, tdy,
             vo[i, 0] = 0.0
             vo[i, 1] = 0.0
             continue
-        g = np.empty(6)
-        _sample(derivs, tx0, ty0, tdx, tdy, x, y, g)
-        wz = wx * g[1] + wy * g[2]
-        s = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if s <= F or s == 0.0:
+        zd = np.empty(6)
+        _sample(derivs, tx0, ty0, tdx, tdy, x, y, zd)
+        wz = wx * zd[1] + wy * zd[2]
+        speed_w = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if speed_w <= F or speed_w == 0.0:
             vo[i, 0] = 0.0
             vo[i, 1] = 0.0
         else:
-            k = 1.0 - F / s
+            k = 1.0 - F / speed_w
             vo[i, 0] = wx * k
             vo[i, 1] = wy * k
 
@@ -104,7 +104,7 @@ class Stepper:
         self.ns = len(b)
         self.model = model
         n = P.n
-        self.V = np.zeros((self.ns, n, 2))
+        self.Vst = np.zeros((self.ns, n, 2))
         self.xk = np.zeros((n, 2))
         self.xn = np.zeros((n, 2))
         self.vn = np.zeros((n, 2))
@@ -117,13 +117,13 @@ class Stepper:
         m = self.model
         ter = m.terrain
         d = ter.derivs
-        self.V[0][:] = P.v
+        self.Vst[0][:] = P.v
         for k in range(1, self.ns):
-            vk = self.V[k]
-            stage(P.x, P.v, self.V, m.A, m.F, m.D, self.A[k], k, dt, d, ter.x0, ter.y0, ter.dx, ter.dy,
+            vk = self.Vst[k]
+            stage(P.x, P.v, self.Vst, m.Ast, m.Fst, m.Dst, self.A[k], k, dt, d, ter.x0, ter.y0, ter.dx, ter.dy,
                   P.active, m.num.dim, self.xk, vk, self._dHk)
             m.evaluate(P, self.xk, vk, m.stages[k])
-        stage(P.x, P.v, self.V, m.A, m.F, m.D, self.b, self.ns, dt, d, ter.x0, ter.y0, ter.dx, ter.dy,
+        stage(P.x, P.v, self.Vst, m.Ast, m.Fst, m.Dst, self.b, self.ns, dt, d, ter.x0, ter.y0, ter.dx, ter.dy,
               P.active, m.num.dim, self.xn, self.vn, self.dH)
         return self.xn, self.vn, self.dH
 
@@ -135,19 +135,19 @@ def time_step(hsm, gp, H_mix, speed, vrel, a, active, rule):
     for i in range(hsm.shape[0]):
         if not active[i]:
             continue
-        h = hsm[i]
-        g = gp[i] if gp[i] > 0.0 else 0.0
-        H = H_mix[i] if H_mix[i] > 0.0 else 0.0
-        c = math.sqrt(g * H)
+        hsm_i = hsm[i]
+        gp_i = gp[i] if gp[i] > 0.0 else 0.0
+        H_mix_i = H_mix[i] if H_mix[i] > 0.0 else 0.0
+        cw_i = math.sqrt(gp_i * H_mix_i)
         if rule == 0:
-            d1 = h / (c + vrel[i] + 1e-12)
+            d1 = hsm_i / (cw_i + vrel[i] + 1e-12)
         else:
-            d1 = h / (speed[i] + c + 1e-12)
-            d2 = 0.5 * h / (vrel[i] + 1e-12)
+            d1 = hsm_i / (speed[i] + cw_i + 1e-12)
+            d2 = 0.5 * hsm_i / (vrel[i] + 1e-12)
             if d2 < d1:
                 d1 = d2
         am = math.sqrt(a[i, 0] * a[i, 0] + a[i, 1] * a[i, 1])
-        d3 = math.sqrt(h / (am + 1e-12))
+        d3 = math.sqrt(hsm_i / (am + 1e-12))
         if d3 < d1:
             d1 = d3
         if d1 < dt:

@@ -210,7 +210,7 @@ GRID_VARS = {
 # 1D node profiles: file variable <- (key of the recorder's profile, attributes)
 NODE_VARS = {
     "node_x": ("x", {"units": "m", "long_name": "node position"}),
-    "node_depth": ("h", {"units": "m", "long_name": "node depth normal to the bed"}),
+    "node_depth": ("hn", {"units": "m", "long_name": "node depth normal to the bed"}),
     "node_speed": ("speed", {"units": "m s-1", "long_name": "node speed"}),
     "node_basal_excess_pore_pressure": ("pb", {"units": "Pa", "long_name": "node basal excess pore pressure"}),
 }

@@ -3,7 +3,7 @@
 ``kernel_id``: 0 cubic spline (support 2 h), 1 the thesis's "quartic spline" of eq. 4.14
 (the fifth-degree spline of Morris, support 3 h, C = 1/120 in 1D and 7/(478 pi) in 2D),
 2 Gaussian cut at 3 h (renormalized over its truncated support).
-All functions take ``q = r / h``, ``h`` and ``dim`` and return W (1/m^dim) or dW/dr.
+All functions take ``q = r / hsm`` (``hsm`` the smoothing length) and ``dim`` and return W (1/m^dim) or dW/dr.
 """
 
 from __future__ import annotations
@@ -26,13 +26,13 @@ def support(kernel_id):
 
 
 @njit(cache=True, inline="always")
-def norm(kernel_id, h, dim):
+def norm(kernel_id, hsm, dim):
     if kernel_id == 0:
-        return 2.0 / (3.0 * h) if dim == 1 else 10.0 / (7.0 * math.pi * h * h)
+        return 2.0 / (3.0 * hsm) if dim == 1 else 10.0 / (7.0 * math.pi * hsm * hsm)
     elif kernel_id == 1:
-        return 1.0 / (120.0 * h) if dim == 1 else 7.0 / (478.0 * math.pi * h * h)
+        return 1.0 / (120.0 * hsm) if dim == 1 else 7.0 / (478.0 * math.pi * hsm * hsm)
     else:
-        return 1.0 / (math.sqrt(math.pi) * h * _ERF3) if dim == 1 else 1.0 / (math.pi * h * h * _G2)
+        return 1.0 / (math.sqrt(math.pi) * hsm * _ERF3) if dim == 1 else 1.0 / (math.pi * hsm * hsm * _G2)
 
 
 @njit(cache=True, inline="always")
@@ -86,28 +86,28 @@ def dw_q(kernel_id, q):
 
 
 @njit(cache=True, inline="always")
-def W(kernel_id, r, h, dim):
-    return norm(kernel_id, h, dim) * w_q(kernel_id, r / h)
+def W(kernel_id, r, hsm, dim):
+    return norm(kernel_id, hsm, dim) * w_q(kernel_id, r / hsm)
 
 
 @njit(cache=True, inline="always")
-def dWdr(kernel_id, r, h, dim):
-    return norm(kernel_id, h, dim) * dw_q(kernel_id, r / h) / h
+def dWdr(kernel_id, r, hsm, dim):
+    return norm(kernel_id, hsm, dim) * dw_q(kernel_id, r / hsm) / hsm
 
 
 @njit(cache=True, inline="always")
-def W_dW(kernel_id, r, h, dim):
+def W_dW(kernel_id, r, hsm, dim):
     """(W, dW/dr) at r with one normalization and one division (the depth pass needs both)."""
-    ih = 1.0 / h
+    inv_hsm = 1.0 / hsm
     if kernel_id == 0:
         c = 2.0 / 3.0 if dim == 1 else 10.0 / (7.0 * math.pi)
     elif kernel_id == 1:
         c = 1.0 / 120.0 if dim == 1 else 7.0 / (478.0 * math.pi)
     else:
         c = 1.0 / (math.sqrt(math.pi) * _ERF3) if dim == 1 else 1.0 / (math.pi * _G2)
-    nrm = c * ih if dim == 1 else c * ih * ih
-    q = r * ih
-    return nrm * w_q(kernel_id, q), nrm * ih * dw_q(kernel_id, q)
+    nrm = c * inv_hsm if dim == 1 else c * inv_hsm * inv_hsm
+    q = r * inv_hsm
+    return nrm * w_q(kernel_id, q), nrm * inv_hsm * dw_q(kernel_id, q)
 
 
 def lattice_sum(kernel_id: int, dim: int, factor: float) -> float:

@@ -87,15 +87,15 @@ def build(x: np.ndarray, radius: float, active: np.ndarray | None = None, reach:
 
 
 @njit(cache=True, inline="always")
-def _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy, out, pos, cap):
+def _scan(i, x, hsm, sup, skin, hsm_max, start, index, xmin, ymin, size, ncx, ncy, out, pos, cap):
     """The cell walk: the nodes j != i within ``sup (h_i + h_j)/2 + skin`` of node i, the
     first ``cap`` of them written to out[pos:]; returns their number."""
-    xi = x[i, 0]
-    yi = x[i, 1]
-    hi = hsm[i]
-    reach = int(math.ceil((sup * 0.5 * (hi + hmax) + skin) / size))
-    ix = int(math.floor((xi - xmin) / size))
-    iy = int(math.floor((yi - ymin) / size))
+    x_i = x[i, 0]
+    y_i = x[i, 1]
+    hsm_i = hsm[i]
+    reach = int(math.ceil((sup * 0.5 * (hsm_i + hsm_max) + skin) / size))
+    ix = int(math.floor((x_i - xmin) / size))
+    iy = int(math.floor((y_i - ymin) / size))
     c = 0
     for cy in range(max(iy - reach, 0), min(iy + reach + 1, ncy)):
         for cx in range(max(ix - reach, 0), min(ix + reach + 1, ncx)):
@@ -104,9 +104,9 @@ def _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy, 
                 j = index[k]
                 if j == i:
                     continue
-                dx = xi - x[j, 0]
-                dy = yi - x[j, 1]
-                rs = sup * 0.5 * (hi + hsm[j]) + skin
+                dx = x_i - x[j, 0]
+                dy = y_i - x[j, 1]
+                rs = sup * 0.5 * (hsm_i + hsm[j]) + skin
                 if dx * dx + dy * dy < rs * rs:
                     if c < cap:
                         out[pos + c] = j
@@ -115,7 +115,7 @@ def _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy, 
 
 
 @njit(parallel=True, cache=True)
-def _verlet_fill(x, hsm, nreal, active, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
+def _verlet_fill(x, hsm, nreal, active, sup, skin, hsm_max, start, index, xmin, ymin, size, ncx, ncy,
                  cap, buf, counts):
     """One pass: node i's list into buf[i cap : i cap + cap] and its length into counts[i]
     (a length over cap means the caller must enlarge cap and call again; cap = 0 counts)."""
@@ -123,7 +123,7 @@ def _verlet_fill(x, hsm, nreal, active, sup, skin, hmax, start, index, xmin, ymi
         if not active[i]:
             counts[i] = 0
             continue
-        counts[i] = _scan(i, x, hsm, sup, skin, hmax, start, index, xmin, ymin, size, ncx, ncy,
+        counts[i] = _scan(i, x, hsm, sup, skin, hsm_max, start, index, xmin, ymin, size, ncx, ncy,
                           buf, i * cap, cap)
 
 
@@ -142,7 +142,7 @@ def _compact(buf, counts, cap, n, off):
 
 
 @njit(cache=True)
-def _drift(x, x_ref, hsm, h_ref, active, n, sup, use_mean):
+def _drift(x, x_ref, hsm, hsm_ref, active, n, sup, use_mean):
     """Largest d_i = |dx_i - u| + sup max(h_i - h_ref_i, 0) / 2 over the active nodes."""
     ux = 0.0
     uy = 0.0
@@ -163,9 +163,9 @@ def _drift(x, x_ref, hsm, h_ref, active, n, sup, use_mean):
         ex = x[i, 0] - x_ref[i, 0] - ux
         ey = x[i, 1] - x_ref[i, 1] - uy
         di = math.sqrt(ex * ex + ey * ey)
-        dh = hsm[i] - h_ref[i]
-        if dh > 0.0:
-            di += 0.5 * sup * dh
+        dhsm = hsm[i] - hsm_ref[i]
+        if dhsm > 0.0:
+            di += 0.5 * sup * dhsm
         if di > d:
             d = di
     return d
@@ -222,7 +222,7 @@ def ghost_sources(x, hsm, active, nreal, walls, sup, skin):
 
 
 @njit(cache=True, fastmath=True)
-def mirror_ghosts(x, v, hsm, nreal, src, wid, walls, sup, X, V, ACT):
+def mirror_ghosts(x, v, hsm, nreal, src, wid, walls, sup, x_ext, v_ext, active_ext):
     """Ghost g = nreal + k: the mirror image of node src[k] across wall wid[k], its normal
     velocity reversed (free slip); active while the node lies within ``sup h`` of the wall."""
     for k in range(src.shape[0]):
@@ -236,12 +236,12 @@ def mirror_ghosts(x, v, hsm, nreal, src, wid, walls, sup, X, V, ACT):
         s = rx * tx + ry * ty
         rad = sup * hsm[i]
         g = nreal + k
-        X[g, 0] = x[i, 0] - 2.0 * d * nx_
-        X[g, 1] = x[i, 1] - 2.0 * d * ny_
+        x_ext[g, 0] = x[i, 0] - 2.0 * d * nx_
+        x_ext[g, 1] = x[i, 1] - 2.0 * d * ny_
         vn = v[i, 0] * nx_ + v[i, 1] * ny_
-        V[g, 0] = v[i, 0] - 2.0 * vn * nx_
-        V[g, 1] = v[i, 1] - 2.0 * vn * ny_
-        ACT[g] = not (abs(d) >= rad or s < -rad or s > L + rad)
+        v_ext[g, 0] = v[i, 0] - 2.0 * vn * nx_
+        v_ext[g, 1] = v[i, 1] - 2.0 * vn * ny_
+        active_ext[g] = not (abs(d) >= rad or s < -rad or s > L + rad)
 
 
 class VerletList:
@@ -255,7 +255,7 @@ class VerletList:
         self.n = -1
         self.skin = 0.0
         self.x_ref = np.zeros((0, 2))
-        self.h_ref = np.zeros(0)
+        self.hsm_ref = np.zeros(0)
         self.off = np.zeros(1, np.int64)
         self.nbr = np.zeros(0, np.int32)
         self.src = np.zeros(0, np.int64)
@@ -263,8 +263,8 @@ class VerletList:
         self.n_builds = 0
         self.cap = 0  # room per node in the one-pass build (grown when a list outgrows it)
         self._counts = np.zeros(0, np.int64)
-        self.X = np.zeros((0, 2))  # positions of real nodes and ghosts at the build
-        self.ACT = np.zeros(0, np.bool_)
+        self.x_ext = np.zeros((0, 2))  # positions of real nodes and ghosts at the build
+        self.active_ext = np.zeros(0, np.bool_)
 
     @property
     def ng(self) -> int:
@@ -273,7 +273,7 @@ class VerletList:
     def valid(self, x: np.ndarray, hsm: np.ndarray, active: np.ndarray) -> bool:
         if x.shape[0] != self.n:
             return False
-        d = _drift(x, self.x_ref, hsm, self.h_ref, active, self.n, self.sup, self.walls.shape[0] == 0)
+        d = _drift(x, self.x_ref, hsm, self.hsm_ref, active, self.n, self.sup, self.walls.shape[0] == 0)
         return 2.0 * d <= self.skin
 
     def ensure(self, x, v, hsm, active) -> bool:
@@ -286,35 +286,35 @@ class VerletList:
     def rebuild(self, x, v, hsm, active):
         n = x.shape[0]
         self.n = n
-        act_h = hsm[active] if active.any() else hsm
-        h_typ = float(act_h.mean()) if act_h.size else 1.0
-        hmax = float(act_h.max()) if act_h.size else 1.0
-        self.skin = self.skin_factor * self.sup * h_typ
+        hsm_act = hsm[active] if active.any() else hsm
+        hsm_typ = float(hsm_act.mean()) if hsm_act.size else 1.0
+        hsm_max = float(hsm_act.max()) if hsm_act.size else 1.0
+        self.skin = self.skin_factor * self.sup * hsm_typ
         if self.walls.shape[0]:
             self.src, self.wid = ghost_sources(x, hsm, active, n, self.walls, self.sup, self.skin)
         else:
             self.src = np.zeros(0, np.int64)
             self.wid = np.zeros(0, np.int64)
         ng = self.src.shape[0]
-        if self.X.shape[0] != n + ng:
-            self.X = np.empty((n + ng, 2))
-            self.ACT = np.empty(n + ng, np.bool_)
-            self._H = np.empty(n + ng)
-        self.X[:n] = x
-        self.ACT[:n] = active
-        self._H[:n] = hsm
+        if self.x_ext.shape[0] != n + ng:
+            self.x_ext = np.empty((n + ng, 2))
+            self.active_ext = np.empty(n + ng, np.bool_)
+            self.hsm_ext = np.empty(n + ng)
+        self.x_ext[:n] = x
+        self.active_ext[:n] = active
+        self.hsm_ext[:n] = hsm
         if ng:
-            mirror_ghosts(x, v, hsm, n, self.src, self.wid, self.walls, self.sup, self.X, np.empty((n + ng, 2)),
-                          self.ACT)
-            self.ACT[n:] = True  # every candidate ghost is binned
-            self._H[n:] = hsm[self.src]
-        size = self.sup * h_typ + self.skin
-        cl = build(self.X, size, self.ACT)
+            mirror_ghosts(x, v, hsm, n, self.src, self.wid, self.walls, self.sup, self.x_ext, np.empty((n + ng, 2)),
+                          self.active_ext)
+            self.active_ext[n:] = True  # every candidate ghost is binned
+            self.hsm_ext[n:] = hsm[self.src]
+        size = self.sup * hsm_typ + self.skin
+        cl = build(self.x_ext, size, self.active_ext)
         if self._counts.shape[0] != n:
             self._counts = np.empty(n, np.int64)
             self.off = np.zeros(n + 1, np.int64)
         counts = self._counts
-        args = (self.X, self._H, n, self.ACT, self.sup, self.skin, hmax, cl.start, cl.index, cl.xmin,
+        args = (self.x_ext, self.hsm_ext, n, self.active_ext, self.sup, self.skin, hsm_max, cl.start, cl.index, cl.xmin,
                 cl.ymin, cl.size, cl.ncx, cl.ncy)
         while True:
             if self.nbr.shape[0] < n * self.cap:
@@ -326,7 +326,7 @@ class VerletList:
             self.cap = int(1.3 * mx) + 8  # a list outgrew its room (or the first build): again
         _compact(self.nbr, counts, self.cap, n, self.off)
         self.x_ref = x.copy()
-        self.h_ref = hsm.copy()
+        self.hsm_ref = hsm.copy()
         self.n_builds += 1
 
     @property

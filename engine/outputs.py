@@ -33,7 +33,7 @@ class FrameSink:
 
     def frame(self, t: float, grids: dict[str, np.ndarray], profile: dict | None = None) -> None:
         """One output time: the grids (south-up ``(ny, nx)`` arrays, keys as ``Recorder.last``)
-        and, in 1D, the node profile (``x``, ``h``, ``speed``, ``pb``; ``p_column`` (n, nz) and
+        and, in 1D, the node profile (``x``, ``hn``, ``speed``, ``pb``; ``p_column`` (n, nz) and
         ``phase`` or None)."""
 
     def close(self) -> None:
@@ -42,7 +42,7 @@ class FrameSink:
 
 class CollectingSink(FrameSink):
     """Keeps every frame in memory: ``frames`` (``{"t", **grids}`` as float32) and ``profiles``
-    (``{"t", "x", "h", "speed", "pb", "p_column", "phase"}``). For tests and figures only:
+    (``{"t", "x", "hn", "speed", "pb", "p_column", "phase"}``). For tests and figures only:
     memory grows with the number of output times."""
 
     def __init__(self, grids: bool = True, profiles: bool = True):
@@ -83,7 +83,7 @@ class Recorder:
         self.max_depth = np.zeros(shape)
         self.max_speed = np.zeros(shape)
         self.max_pb = np.full(shape, -np.inf)
-        self.max_prel = np.full(shape, -np.inf)
+        self.max_p_rel = np.full(shape, -np.inf)
         self.last: dict = {}
         self.rows: list[dict] = []
         self.last_snap: dict | None = None
@@ -107,19 +107,19 @@ class Recorder:
         return self.gridder.fields()
 
     def _fold_peaks(self):
-        self.gridder.peaks(self.threshold, self.max_depth, self.max_speed, self.max_pb, self.max_prel)
+        self.gridder.peaks(self.threshold, self.max_depth, self.max_speed, self.max_pb, self.max_p_rel)
 
-    def step(self, P, e, t: float) -> None:
+    def step(self, P, rhs0, t: float) -> None:
         """Every time step: fold the nodes' state into the peak rasters (not only at output times)."""
         act = P.active & (P.H > 0)
-        hn = np.where(act, e.hn, 0.0)
-        gh = e.gn * np.where(act, e.hmix * e.cos, 0.0)  # over the mixture depth (eq. 5.3), as the snapshots
+        hn = np.where(act, rhs0.hn, 0.0)
+        gh = rhs0.gn * np.where(act, rhs0.H_mix * rhs0.cos, 0.0)  # over the mixture depth (eq. 5.3), as the snapshots
         if self.rho_b > 0:
             p_rel = np.where((hn > 1e-9) & (gh > 0), P.pb / np.where(gh > 0, gh, 1.0) / self.rho_b, 0.0)
         else:
             p_rel = np.zeros(P.n)
         pore = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
-        self.gridder.accumulate(P.x, P.vol, P.hsm, e.speed, P.pb, p_rel, act, pore)
+        self.gridder.accumulate(P.x, P.vol, P.hsm, rhs0.speed, P.pb, p_rel, act, pore)
         self._fold_peaks()
         self._stepped_t = t
 
@@ -131,9 +131,9 @@ class Recorder:
 
     def __call__(self, snap: dict) -> None:
         act = snap["active"]
-        h = snap["h"]
-        snap["p_rel"] = np.where(h > 1e-9, snap["pb_over_gh"] / self.rho_b, 0.0) if self.rho_b > 0 \
-            else np.zeros_like(h)
+        hn = snap["hn"]
+        snap["p_rel"] = np.where(hn > 1e-9, snap["pb_over_gh"] / self.rho_b, 0.0) if self.rho_b > 0 \
+            else np.zeros_like(hn)
         phase = snap.get("phase")
         g = self.grid(snap)
         solid = g.pop("pore_depth")
@@ -180,7 +180,7 @@ class Recorder:
         if self.sink is not None:
             prof = None
             if self.dim == 1:
-                prof = {"x": snap["x"][:, 0].copy(), "h": h.copy(), "speed": sp.copy(), "pb": snap["pb"].copy(),
+                prof = {"x": snap["x"][:, 0].copy(), "hn": hn.copy(), "speed": sp.copy(), "pb": snap["pb"].copy(),
                         "p_column": snap.get("p_column"), "phase": None if phase is None else phase.copy()}
             self.sink.frame(t, g, prof)
         self.n_frames += 1

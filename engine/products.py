@@ -142,7 +142,7 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
     fin = rec.last.get("basal_excess_pore_pressure", np.zeros(ter.z.shape))
     io.write_geotiff(folder / "final_pore_pressure.tif", np.where(dep > 1e-4, fin, nod), ter,
                      description="final basal excess pore pressure (Pa)")
-    io.write_geotiff(folder / "max_p_rel.tif", np.where(wet_max & np.isfinite(rec.max_prel), rec.max_prel, nod),
+    io.write_geotiff(folder / "max_p_rel.tif", np.where(wet_max & np.isfinite(rec.max_p_rel), rec.max_p_rel, nod),
                      ter, description="maximum relative basal excess pore pressure (-)")
     fin_rel = rec.last.get("p_rel", np.zeros(ter.z.shape))
     io.write_geotiff(folder / "final_p_rel.tif", np.where(dep > 1e-4, fin_rel, nod), ter,

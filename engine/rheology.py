@@ -2,11 +2,11 @@
 
 Every law shares one signature::
 
-    tau(h, speed, p_b, cos_theta, params) -> float   # basal shear stress magnitude, Pa
+    tau(hn, speed, pb, cos_theta, params) -> float   # basal shear stress magnitude, Pa
 
-* ``h``          normal flow depth of the column (m), > 0
+* ``hn``         normal flow depth of the column (m), > 0
 * ``speed``      depth-averaged speed along the bed (m/s), >= 0
-* ``p_b``        excess basal pore pressure (Pa)
+* ``pb``         excess basal pore pressure (Pa)
 * ``cos_theta``  normal-gravity ratio ``g_n / g``: cos(theta) of the local slope, plus the
                  centripetal term ``v^2 / (g r_c)`` where the path curves (section 2.3.6)
 * ``params``     float64 array: ``params[0] = rho`` (density of the column, kg/m3),
@@ -45,11 +45,11 @@ P0 = RHEOLOGY.first
 
 
 @njit(cache=True, fastmath=False)
-def tau_frictional(h, speed, p_b, cos_theta, params):
+def tau_frictional(hn, speed, pb, cos_theta, params):
     rho_b = params[1]
     g = params[2]
     tan_phi = params[P0]
-    sigma = rho_b * g * h * cos_theta - p_b
+    sigma = rho_b * g * hn * cos_theta - pb
     if sigma < 0.0:
         sigma = 0.0
     return sigma * tan_phi
@@ -59,33 +59,33 @@ def tau_frictional(h, speed, p_b, cos_theta, params):
 
 
 @njit(cache=True, fastmath=False)
-def tau_voellmy(h, speed, p_b, cos_theta, params):
+def tau_voellmy(hn, speed, pb, cos_theta, params):
     rho = params[0]
     g = params[2]
     xi = params[P0 + 1]
-    return tau_frictional(h, speed, p_b, cos_theta, params) + rho * g * speed * speed / xi
+    return tau_frictional(hn, speed, pb, cos_theta, params) + rho * g * speed * speed / xi
 
 
 @njit(cache=True, fastmath=False)
-def _s_basal(h, p_b, cos_theta, params):
+def _s_basal(hn, pb, cos_theta, params):
     """Basal frictional strength ``max(rho_b g h cos - p_b, 0) tan(phi)`` (eq. 2.97, 2.102)."""
-    return tau_frictional(h, 0.0, p_b, cos_theta, params)
+    return tau_frictional(hn, 0.0, pb, cos_theta, params)
 
 
 # --------------------------------------------------------------------------- newtonian
 
 
 @njit(cache=True, fastmath=False)
-def tau_newtonian(h, speed, p_b, cos_theta, params):
-    return 3.0 * params[P0] * speed / h
+def tau_newtonian(hn, speed, pb, cos_theta, params):
+    return 3.0 * params[P0] * speed / hn
 
 
 # --------------------------------------------------------------------------- bagnold
 
 
 @njit(cache=True, fastmath=False)
-def tau_bagnold(h, speed, p_b, cos_theta, params):
-    r = speed / h
+def tau_bagnold(hn, speed, pb, cos_theta, params):
+    r = speed / hn
     return 6.25 * params[P0] * params[P0 + 1] * r * r  # 25/4 mu_B sin(phi_B) (vbar/h)^2
 
 
@@ -128,9 +128,9 @@ def bingham_eta(a, exact):
 
 
 @njit(cache=True, fastmath=False)
-def tau_bingham(h, speed, p_b, cos_theta, params):
+def tau_bingham(hn, speed, pb, cos_theta, params):
     tau_y = params[P0]
-    a = 6.0 * params[P0 + 1] * speed / (tau_y * h)
+    a = 6.0 * params[P0 + 1] * speed / (tau_y * hn)
     return tau_y / bingham_eta(a, params[P0 + 2] != 0.0)
 
 
@@ -155,14 +155,14 @@ def _hb_residual(u, q, log_a):
 
 
 @njit(cache=True, fastmath=False)
-def tau_herschel_bulkley(h, speed, p_b, cos_theta, params):
+def tau_herschel_bulkley(hn, speed, pb, cos_theta, params):
     tau_y = params[P0]
-    k = params[P0 + 1]
+    K = params[P0 + 1]
     q = 1.0 / params[P0 + 2]
     if speed <= 0.0:
         return tau_y
     # with tau_B = tau_y (1 + y): f(y) = A, A = vbar (q+1)(q+2) K^q / (h tau_y^q); f increases
-    log_a = math.log(speed * (q + 1.0) * (q + 2.0) / h) + q * (math.log(k) - math.log(tau_y))
+    log_a = math.log(speed * (q + 1.0) * (q + 2.0) / hn) + q * (math.log(K) - math.log(tau_y))
     # start from the small-y (y^(q+1) (q+2)) or large-y ((q+1) y^q) asymptote
     if log_a < math.log(q + 2.0):
         u = (log_a - math.log(q + 2.0)) / (q + 1.0)
@@ -194,37 +194,37 @@ def tau_herschel_bulkley(h, speed, p_b, cos_theta, params):
 
 
 @njit(cache=True, fastmath=False)
-def tau_frictional_viscous(h, speed, p_b, cos_theta, params):
+def tau_frictional_viscous(hn, speed, pb, cos_theta, params):
     m = params[P0 + 2]
-    return _s_basal(h, p_b, cos_theta, params) + params[P0 + 1] * (
-        (1.0 + 2.0 * m) / m * speed / h) ** m
+    return _s_basal(hn, pb, cos_theta, params) + params[P0 + 1] * (
+        (1.0 + 2.0 * m) / m * speed / hn) ** m
 
 
 # --------------------------------------------------------------------------- manning
 
 
 @njit(cache=True, fastmath=False)
-def tau_manning(h, speed, p_b, cos_theta, params):
+def tau_manning(hn, speed, pb, cos_theta, params):
     n = params[P0]
-    return params[0] * params[2] * n * n * speed * speed / h ** (1.0 / 3.0)
+    return params[0] * params[2] * n * n * speed * speed / hn ** (1.0 / 3.0)
 
 
 # --------------------------------------------------------------------------- perzyna
 
 
 @njit(cache=True, fastmath=False)
-def tau_perzyna(h, speed, p_b, cos_theta, params):
-    s = _s_basal(h, p_b, cos_theta, params)
-    return s * (1.0 + (2.0 * params[P0 + 1] * speed / h) ** (1.0 / params[P0 + 2]))
+def tau_perzyna(hn, speed, pb, cos_theta, params):
+    s_B = _s_basal(hn, pb, cos_theta, params)
+    return s_B * (1.0 + (2.0 * params[P0 + 1] * speed / hn) ** (1.0 / params[P0 + 2]))
 
 
 @njit(cache=True, fastmath=False)
-def tau_perzyna_variant(h, speed, p_b, cos_theta, params):
-    s = _s_basal(h, p_b, cos_theta, params)
+def tau_perzyna_variant(hn, speed, pb, cos_theta, params):
+    s_B = _s_basal(hn, pb, cos_theta, params)
     big_n = params[P0 + 2]
     n1 = params[P0 + 3]
-    visc = (2.0 * params[P0 + 1] * speed / h) ** (1.0 / big_n)
-    return s + visc * params[P0 + 4] ** (n1 / big_n) * s ** ((big_n - n1) / big_n)
+    visc = (2.0 * params[P0 + 1] * speed / hn) ** (1.0 / big_n)
+    return s_B + visc * params[P0 + 4] ** (n1 / big_n) * s_B ** ((big_n - n1) / big_n)
 
 
 # --------------------------------------------------------------------------- registry
@@ -254,35 +254,35 @@ PERZYNA_VARIANT = _ID["perzyna_variant"]
 
 
 @njit(cache=True)
-def basal_tau(law_id, h, speed, p_b, cos_theta, params):
+def basal_tau(law_id, hn, speed, pb, cos_theta, params):
     """Dispatch by ``law_id`` (the ids of ``engine.law_params.RHEOLOGY``)."""
     if law_id == FRICTIONAL:
-        return tau_frictional(h, speed, p_b, cos_theta, params)
+        return tau_frictional(hn, speed, pb, cos_theta, params)
     elif law_id == VOELLMY:
-        return tau_voellmy(h, speed, p_b, cos_theta, params)
+        return tau_voellmy(hn, speed, pb, cos_theta, params)
     elif law_id == NEWTONIAN:
-        return tau_newtonian(h, speed, p_b, cos_theta, params)
+        return tau_newtonian(hn, speed, pb, cos_theta, params)
     elif law_id == BAGNOLD:
-        return tau_bagnold(h, speed, p_b, cos_theta, params)
+        return tau_bagnold(hn, speed, pb, cos_theta, params)
     elif law_id == BINGHAM:
-        return tau_bingham(h, speed, p_b, cos_theta, params)
+        return tau_bingham(hn, speed, pb, cos_theta, params)
     elif law_id == HERSCHEL_BULKLEY:
-        return tau_herschel_bulkley(h, speed, p_b, cos_theta, params)
+        return tau_herschel_bulkley(hn, speed, pb, cos_theta, params)
     elif law_id == FRICTIONAL_VISCOUS:
-        return tau_frictional_viscous(h, speed, p_b, cos_theta, params)
+        return tau_frictional_viscous(hn, speed, pb, cos_theta, params)
     elif law_id == MANNING:
-        return tau_manning(h, speed, p_b, cos_theta, params)
+        return tau_manning(hn, speed, pb, cos_theta, params)
     elif law_id == PERZYNA:
-        return tau_perzyna(h, speed, p_b, cos_theta, params)
+        return tau_perzyna(hn, speed, pb, cos_theta, params)
     elif law_id == PERZYNA_VARIANT:
-        return tau_perzyna_variant(h, speed, p_b, cos_theta, params)
+        return tau_perzyna_variant(hn, speed, pb, cos_theta, params)
     return np.nan
 
 
 @njit(cache=True)
-def yield_stress(law_id, h, p_b, cos_theta, params):
+def yield_stress(law_id, hn, pb, cos_theta, params):
     """Stress the law holds at zero speed (Pa): what the friction the solver applies
     (``basal_tau`` at the node's speed, never reversing it within a step) amounts to once a
     node has stopped; the law contract test checks it. 0 for the laws with ``holds_at_rest`` false; for the economized Bingham law it
     is ``tau_y / 0.9509`` (the quadratic's root at a = 0), so that starting and stopping agree."""
-    return basal_tau(law_id, h, 0.0, p_b, cos_theta, params)
+    return basal_tau(law_id, hn, 0.0, pb, cos_theta, params)

@@ -74,25 +74,25 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
         zx = tmp[1]
         zy = tmp[2]
         g2 = zx * zx + zy * zy
-        c = 1.0 / math.sqrt(1.0 + g2)
+        cos_i = 1.0 / math.sqrt(1.0 + g2)
         vx = v[i, 0]
         vy = v[i, 1]
-        q = 0.0
+        curv = 0.0
         if curvature:
-            q = vx * vx * tmp[3] + 2.0 * vx * vy * tmp[4] + vy * vy * tmp[5]
-        lam = (g + q) * c  # normal acceleration on the bed
-        if lam < 0.0:
-            lam = 0.0
-        gn[i] = lam
-        gp[i] = lam * c
-        fg[i, 0] = -(g + q) * zx
-        fg[i, 1] = -(g + q) * zy
-        h = H[i] * c
-        hn[i] = h
-        cos[i] = c
+            curv = vx * vx * tmp[3] + 2.0 * vx * vy * tmp[4] + vy * vy * tmp[5]
+        gn_i = (g + curv) * cos_i  # normal acceleration on the bed
+        if gn_i < 0.0:
+            gn_i = 0.0
+        gn[i] = gn_i
+        gp[i] = gn_i * cos_i
+        fg[i, 0] = -(g + curv) * zx
+        fg[i, 1] = -(g + curv) * zy
+        hn_i = H[i] * cos_i
+        hn[i] = hn_i
+        cos[i] = cos_i
         vz = vx * zx + vy * zy
-        s = math.sqrt(vx * vx + vy * vy + vz * vz)
-        speed[i] = s
+        speed_i = math.sqrt(vx * vx + vy * vy + vz * vz)
+        speed[i] = speed_i
         grad[i, 0] = zx
         grad[i, 1] = zy
         # permeable zone: nearest cell of the drained raster
@@ -103,11 +103,11 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
             if 0 <= jx < nx and 0 <= jy < ny:
                 dr = drained_grid[jy, jx] != 0
         drained[i] = dr
-        if h > 1e-9:
+        if hn_i > 1e-9:
             ph = phase[i]
-            pbe = pb[i] + rho_w * lam * buoy_H[i] * c
-            tau = basal_tau(law_ids[ph], h, s, pbe, lam / g, params[ph])
-            f[i] = tau / (rho_f[ph] * h)
+            pb_law = pb[i] + rho_w * gn_i * buoy_H[i] * cos_i
+            tau = basal_tau(law_ids[ph], hn_i, speed_i, pb_law, gn_i / g, params[ph])
+            f[i] = tau / (rho_f[ph] * hn_i)
         else:
             f[i] = 0.0
 
@@ -130,16 +130,16 @@ def combine(acc_p, fg, grad, active, dim, out):
 
 
 @njit(cache=True)
-def fill_real(v, vol, hsm, Hsum_lag, active, n, V, MM, HS, INV, ACT):
+def fill_real(v, vol, hsm, Hsum_lag, active, n, v_ext, vol_ext, hsm_ext, inv_ext, active_ext):
     """The real nodes' part of the ghost-extended arrays, with the Shepard weights
     inv_j = M_j / H_j of the lagged plain summation (0 where it is 0)."""
     for i in range(n):
-        V[i, 0] = v[i, 0]
-        V[i, 1] = v[i, 1]
-        MM[i] = vol[i]
-        HS[i] = hsm[i]
-        ACT[i] = active[i]
-        INV[i] = vol[i] / Hsum_lag[i] if Hsum_lag[i] > 0.0 else 0.0
+        v_ext[i, 0] = v[i, 0]
+        v_ext[i, 1] = v[i, 1]
+        vol_ext[i] = vol[i]
+        hsm_ext[i] = hsm[i]
+        active_ext[i] = active[i]
+        inv_ext[i] = vol[i] / Hsum_lag[i] if Hsum_lag[i] > 0.0 else 0.0
 
 
 def copy_ghosts(src, n, *arrays):
@@ -150,19 +150,19 @@ def copy_ghosts(src, n, *arrays):
 
 
 @njit(cache=True, fastmath=True)
-def wave_speed(gp, H, n, src, GP, CW):
-    """GP, CW over real nodes and ghosts: g_p and sqrt(g_p H) (a ghost takes its node's g_p)."""
+def wave_speed(gp, H_ext, n, src, gp_ext, cw_ext):
+    """gp_ext, cw_ext over real nodes and ghosts: g_p and sqrt(g_p H) (a ghost takes its node's g_p)."""
     for i in range(n):
-        g = gp[i] if gp[i] > 0.0 else 0.0
-        h = H[i] if H[i] > 0.0 else 0.0
-        GP[i] = gp[i]
-        CW[i] = math.sqrt(g * h)
+        gp_i = gp[i] if gp[i] > 0.0 else 0.0
+        H_i = H_ext[i] if H_ext[i] > 0.0 else 0.0
+        gp_ext[i] = gp[i]
+        cw_ext[i] = math.sqrt(gp_i * H_i)
     for k in range(src.shape[0]):
         i = src[k]
-        g = gp[i] if gp[i] > 0.0 else 0.0
-        h = H[n + k] if H[n + k] > 0.0 else 0.0
-        GP[n + k] = gp[i]
-        CW[n + k] = math.sqrt(g * h)
+        gp_i = gp[i] if gp[i] > 0.0 else 0.0
+        H_i = H_ext[n + k] if H_ext[n + k] > 0.0 else 0.0
+        gp_ext[n + k] = gp[i]
+        cw_ext[n + k] = math.sqrt(gp_i * H_i)
 
 
 # --------------------------------------------------------------------------- work arrays
@@ -184,16 +184,16 @@ class Rhs:
         self.drained = np.zeros(n, np.bool_)
         self.accp = np.zeros((n, 2))
         self.vrel = np.zeros(n)
-        self.hmix = self.H  # the mixture's depth (two phases: h_s + h_w at every node)
+        self.H_mix = self.H  # the mixture's depth (two phases: h_s + h_w at every node)
         self.por = None
         if two_phase:
-            self.hmix = np.zeros(n)
+            self.H_mix = np.zeros(n)
             self.por = np.zeros(n)
             self.H_oth = np.zeros(n)
             self.v_oth = np.zeros((n, 2))
-            self.pb_oth = np.zeros(n)
-            self.dp = np.zeros(n)
-            self.pbs = np.zeros(n)  # basal dp_w at solid nodes, 0 at fluid nodes
+            self.pbar_oth = np.zeros(n)
+            self.pbar_mix = np.zeros(n)
+            self.pb_solid = np.zeros(n)  # basal excess p_b at solid nodes, 0 at fluid nodes
             self.buoy = np.zeros(n)
             self.na = np.zeros(n)
             self.Pd = np.zeros(n)
@@ -230,7 +230,7 @@ class Scratch:
         self.gp_ext = np.zeros(m)
         self.cw_ext = np.zeros(m)
         self.phase_ext = np.zeros(m, np.int8)
-        self.pb_ext = np.zeros(m)
+        self.pbar_ext = np.zeros(m)
         self.Pd_ext = np.zeros(m)
         self.na_ext = np.zeros(m)
 
@@ -264,10 +264,10 @@ class Mixture:
         """Allocate everything an evaluation needs for P (once per run)."""
         n = P.n
         self.n = n
-        self.A = np.zeros((n_stages, n, 2))
-        self.F = np.zeros((n_stages, n))
-        self.D = np.zeros((n_stages, n))
-        self.stages = [Rhs(n, self.A[k], self.F[k], self.D[k], self.two_phase) for k in range(n_stages)]
+        self.Ast = np.zeros((n_stages, n, 2))
+        self.Fst = np.zeros((n_stages, n))
+        self.Dst = np.zeros((n_stages, n))
+        self.stages = [Rhs(n, self.Ast[k], self.Fst[k], self.Dst[k], self.two_phase) for k in range(n_stages)]
         self.scratch = Scratch(n)
         self.nl = VerletList(self.sup, self.skin_factor, self.walls)
         self.Hsum_lag = P.H.copy()  # the first evaluation weighs with the release depth
@@ -305,11 +305,11 @@ class Mixture:
         fill_real(v, P.vol, P.hsm, self.Hsum_lag, P.active, n, s.v_ext, s.vol_ext, s.hsm_ext, s.inv_ext, s.active_ext)
         if nl.ng:
             # ghost positions and velocities mirrored at this stage's positions
-            X = nl.X
-            X[:n] = x
-            mirror_ghosts(x, v, P.hsm, n, nl.src, nl.wid, self.walls, self.sup, X, s.v_ext, s.active_ext)
+            x_ext = nl.x_ext
+            x_ext[:n] = x
+            mirror_ghosts(x, v, P.hsm, n, nl.src, nl.wid, self.walls, self.sup, x_ext, s.v_ext, s.active_ext)
             copy_ghosts(nl.src, n, s.vol_ext, s.hsm_ext, s.inv_ext)
-            return X
+            return x_ext
         return x
 
     def evaluate(self, P, x, v, out: Rhs):
@@ -317,8 +317,8 @@ class Mixture:
         s = self.scratch
         nl = self.nl
         n = P.n
-        X = self._neighbours(P, x, v)
-        sph.depth(X, s.vol_ext, s.inv_ext, s.hsm_ext, s.active_ext, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
+        x_ext = self._neighbours(P, x, v)
+        sph.depth(x_ext, s.vol_ext, s.inv_ext, s.hsm_ext, s.active_ext, n, num.kernel_id, num.dim, num.shepard, num.kernel_scale,
                   nl.off, nl.nbr, out.H, out.Hsum, s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
         self._terrain(P, x, v, P.pb, s.zeros, out)
         s.H_ext[:n] = out.H
@@ -350,23 +350,23 @@ class TwoPhase(Mixture):
         s = self.scratch
         nl = self.nl
         n = P.n
-        X = self._neighbours(P, x, v)
+        x_ext = self._neighbours(P, x, v)
         s.phase_ext[:n] = P.phase
         # the phase pressures carry the depth-averaged excess (thesis eq. 3.164-3.169), the
         # basal laws the basal one (eq. 2.99)
         pbar = P.pbar if P.pbar is not None else P.pb
-        s.pb_ext[:n] = pbar
+        s.pbar_ext[:n] = pbar
         if nl.ng:
-            copy_ghosts(nl.src, n, s.pb_ext, s.phase_ext)
-        twophase.depth2(X, s.v_ext, s.vol_ext, s.inv_ext, s.hsm_ext, s.phase_ext, s.pb_ext, s.active_ext, n, num.kernel_id, num.dim, num.shepard,
-                        num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pb_oth,
+            copy_ghosts(nl.src, n, s.pbar_ext, s.phase_ext)
+        twophase.depth2(x_ext, s.v_ext, s.vol_ext, s.inv_ext, s.hsm_ext, s.phase_ext, s.pbar_ext, s.active_ext, n, num.kernel_id, num.dim, num.shepard,
+                        num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pbar_oth,
                         s.cnt, s.pj, s.pdx, s.pdy, s.pdw)
-        twophase.fields2(out.H, out.H_oth, pbar, out.pb_oth, P.phase, n, phys.n0, out.hmix, out.por, out.dp,
+        twophase.fields2(out.H, out.H_oth, pbar, out.pbar_oth, P.phase, n, phys.por0, out.H_mix, out.por, out.pbar_mix,
                          out.buoy, out.na)
         # the grain contacts of a solid node see its basal pore pressure; a fluid node none
-        np.multiply(P.pb, self.solid, out=out.pbs)
-        self._terrain(P, x, v, out.pbs, out.buoy, out)
-        twophase.pressure2(out.H, out.hmix, out.por, out.dp, P.phase, out.gp, phys.rho_s, phys.rho_w, n,
+        np.multiply(P.pb, self.solid, out=out.pb_solid)
+        self._terrain(P, x, v, out.pb_solid, out.buoy, out)
+        twophase.pressure2(out.H, out.H_mix, out.por, out.pbar_mix, P.phase, out.gp, phys.rho_s, phys.rho_w, n,
                            out.Pd, out.cw, out.coef)
         s.H_ext[:n] = out.H
         s.Pd_ext[:n] = out.Pd

@@ -51,7 +51,7 @@ class Physics:
     params2: np.ndarray | None = None  # (2, K) basal law params per phase
     rho_f: np.ndarray | None = None  # (2,) density dividing the friction force, per phase
     rho_s: float = 2650.0
-    n0: float = 0.4  # release porosity (pore volume of the skeleton)
+    por0: float = 0.4  # release porosity (pore volume of the skeleton)
     drag_law: int = -1
     drag_params: np.ndarray | None = None
 
@@ -281,7 +281,7 @@ def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output
         reason = observe(P, rhs0, t, n_steps)
         if reason is not None:
             break
-        dt = num.cfl * time_step(P.hsm, rhs0.gp, rhs0.hmix, rhs0.speed, rhs0.vrel, rhs0.a, P.active, rule)
+        dt = num.cfl * time_step(P.hsm, rhs0.gp, rhs0.H_mix, rhs0.speed, rhs0.vrel, rhs0.a, P.active, rule)
         dt = min(dt, observe.next_out - t, end_time - t, output_interval)
         if not dt > 0:
             dt = max(observe.next_out - t, 1e-9)
@@ -321,8 +321,8 @@ def _sort_by_cell(P: Particles, model, steps) -> None:
     cell of a grid of the neighbour list's cell size, row by row."""
     nl = model.nl
     act = P.active
-    h = float(P.hsm[act].mean()) if act.any() else 1.0
-    size = nl.sup * h * (1.0 + nl.skin_factor)
+    hsm_mean = float(P.hsm[act].mean()) if act.any() else 1.0
+    size = nl.sup * hsm_mean * (1.0 + nl.skin_factor)
     x = P.x
     ix = np.floor((x[:, 0] - x[:, 0].min()) / size).astype(np.int64)
     iy = np.floor((x[:, 1] - x[:, 1].min()) / size).astype(np.int64)
@@ -335,35 +335,35 @@ def _sort_by_cell(P: Particles, model, steps) -> None:
             sub.reorder(perm)
 
 
-def _snapshot(P: Particles, e, t: float, ke: float) -> dict:
+def _snapshot(P: Particles, rhs0, t: float, ke: float) -> dict:
     if P.order is not None:  # outputs keep the nodes' original order
         back = np.argsort(P.order, kind="stable")
-        return _snapshot_at(P, e, t, ke, back)
-    return _snapshot_at(P, e, t, ke, slice(None))
+        return _snapshot_at(P, rhs0, t, ke, back)
+    return _snapshot_at(P, rhs0, t, ke, slice(None))
 
 
-def _snapshot_at(P: Particles, e, t: float, ke: float, k) -> dict:
+def _snapshot_at(P: Particles, rhs0, t: float, ke: float, k) -> dict:
     act = P.active[k]
-    hn = np.where(act, e.hn[k], 0.0)
-    gn = e.gn[k]
+    hn = np.where(act, rhs0.hn[k], 0.0)
+    gn = rhs0.gn[k]
     # p_rel = dp_b / (rho' g_n h) over the mixture's normal depth (two phases: h_s + h_w at the
     # solid node, the column its FD grid spans; one phase: the node's own depth)
-    h_mix = np.where(act, e.hmix[k] * e.cos[k], 0.0)
-    rho_scale = np.where((h_mix > 0) & (gn > 0), gn * h_mix, 1.0)
+    hn_mix = np.where(act, rhs0.H_mix[k] * rhs0.cos[k], 0.0)
+    rho_scale = np.where((hn_mix > 0) & (gn > 0), gn * hn_mix, 1.0)
     return {
         "t": t,
         "x": P.x[k].copy(),
         "v": P.v[k].copy(),
-        "speed": np.where(act, e.speed[k], 0.0),
-        "h": hn,  # normal depth
-        "h_mix": h_mix,  # normal depth of the mixture (two phases: h_s + h_w; one phase: h)
+        "speed": np.where(act, rhs0.speed[k], 0.0),
+        "hn": hn,  # normal depth
+        "hn_mix": hn_mix,  # normal depth of the mixture (two phases: h_s + h_w; one phase: h)
         "H": P.H[k].copy(),
         "vol": P.vol[k].copy(),
         "hsm": P.hsm[k].copy(),
         "pb": np.where(act, P.pb[k], 0.0),
         "pb_over_gh": P.pb[k] / rho_scale,
         "active": act.copy(),
-        "cos": e.cos[k].copy(),
+        "cos": rhs0.cos[k].copy(),
         "ke": ke,
         "p_column": None if P.p is None else P.p[k].copy(),
         "phase": None if P.phase is None else P.phase[k].copy(),

@@ -20,10 +20,10 @@ from engine.neighbours import wall_frame
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def depth(x, vol, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
-          out, out_sum, cnt, pj, pdx, pdy, pdw):
-    """out = sum_j M_j W_ij / sum_j inv_prev_j W_ij (Shepard, eq. 4.80) or the plain sum
-    (eq. 4.65) times ``scale``; out_sum always receives the plain sum times ``scale``
+def depth(x, vol, inv, hsm, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
+          H, Hsum, cnt, pj, pdx, pdy, pdw):
+    """H = sum_j M_j W_ij / sum_j inv_prev_j W_ij (Shepard, eq. 4.80) or the plain sum
+    (eq. 4.65) times ``scale``; Hsum always receives the plain sum times ``scale``
     (``scale`` = 1 / the kernel's lattice sum, so a uniform layer reads its true depth);
     inv_prev_j = M_j / H_j of the previous plain summation (the partition-of-unity weights).
     The sum runs over node i itself and its Verlet list ``nbr[off[i]:off[i+1]]``; the pairs
@@ -33,41 +33,41 @@ def depth(x, vol, inv_prev, hsm, active, nreal, kernel_id, dim, shepard, scale, 
     for i in prange(nreal):
         cnt[i] = 0
         if not active[i]:
-            out[i] = 0.0
-            out_sum[i] = 0.0
+            H[i] = 0.0
+            Hsum[i] = 0.0
             continue
-        xi = x[i, 0]
-        yi = x[i, 1]
-        hi = hsm[i]
-        w0 = W(kernel_id, 0.0, hi, dim)
+        x_i = x[i, 0]
+        y_i = x[i, 1]
+        hsm_i = hsm[i]
+        w0 = W(kernel_id, 0.0, hsm_i, dim)
         num = vol[i] * w0
-        den = inv_prev[i] * w0
+        den = inv[i] * w0
         c = off[i]
         for k in range(off[i], off[i + 1]):
             j = nbr[k]
             if not active[j]:
                 continue
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            dx = x_i - x[j, 0]
+            dy = y_i - x[j, 1]
             r2 = dx * dx + dy * dy
-            hij = 0.5 * (hi + hsm[j])
-            rs = sup * hij
+            hsm_ij = 0.5 * (hsm_i + hsm[j])
+            rs = sup * hsm_ij
             if r2 < rs * rs:
                 r = math.sqrt(r2)
-                w, dw = W_dW(kernel_id, r, hij, dim)
+                w, dw = W_dW(kernel_id, r, hsm_ij, dim)
                 num += vol[j] * w
-                den += inv_prev[j] * w
+                den += inv[j] * w
                 pj[c] = j
                 pdx[c] = dx
                 pdy[c] = dy
                 pdw[c] = dw / r if r > 0.0 else 0.0
                 c += 1
         cnt[i] = c - off[i]
-        out_sum[i] = num * scale
+        Hsum[i] = num * scale
         if shepard and den > 0.0:
-            out[i] = num / den
+            H[i] = num / den
         else:
-            out[i] = num * scale
+            H[i] = num * scale
 
 
 @njit(parallel=True, fastmath=True, cache=True)
@@ -86,24 +86,24 @@ def pressure_forces(v, vol, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, 
         vxi = v[i, 0]
         vyi = v[i, 1]
         pi_ = 0.5 * gp[i]
-        ci = cw[i]
-        hi = hsm[i]
-        Hi = H[i]
+        cw_i = cw[i]
+        hsm_i = hsm[i]
+        H_i = H[i]
         ax = 0.0
         ay = 0.0
         dh = 0.0
         vr = 0.0
         for k in range(off[i], off[i] + cnt[i]):
             j = pj[k]
-            Hj = H[j]
-            if Hj <= 0.0:
+            H_j = H[j]
+            if H_j <= 0.0:
                 continue
             dx = pdx[k]
             dy = pdy[k]
             r2 = dx * dx + dy * dy
             if r2 == 0.0:
                 continue
-            hij = 0.5 * (hi + hsm[j])
+            hsm_ij = 0.5 * (hsm_i + hsm[j])
             dw = pdw[k]
             gx = dw * dx
             gy = dw * dy
@@ -112,12 +112,12 @@ def pressure_forces(v, vol, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, 
             term = pi_ + 0.5 * gp[j]
             vdotr = dvx * dx + dvy * dy
             if vdotr < 0.0 and alpha > 0.0:
-                mu = hij * vdotr / (r2 + 0.01 * hij * hij)
-                term -= alpha * (ci + cw[j]) * mu / (Hi + Hj)
-            mj = vol[j]
-            ax -= mj * term * gx
-            ay -= mj * term * gy
-            dh += mj * (dvx * gx + dvy * gy)
+                mu_ij = hsm_ij * vdotr / (r2 + 0.01 * hsm_ij * hsm_ij)
+                term -= alpha * (cw_i + cw[j]) * mu_ij / (H_i + H_j)
+            vol_j = vol[j]
+            ax -= vol_j * term * gx
+            ay -= vol_j * term * gy
+            dh += vol_j * (dvx * gx + dvy * gy)
             s2 = dvx * dvx + dvy * dvy
             if s2 > vr:
                 vr = s2
@@ -147,11 +147,11 @@ def mix_velocities(x, v, vol, H, hsm, active, phase, nreal, kernel_id, dim, c_la
         out[i, 1] = vyi
         if not active[i] or H[i] <= 0.0 or c_lat <= 0.0:
             continue
-        xi = x[i, 0]
-        yi = x[i, 1]
-        hi = hsm[i]
-        Ai = vol[i] / H[i]
-        w = Ai * W(kernel_id, 0.0, hi, dim)
+        x_i = x[i, 0]
+        y_i = x[i, 1]
+        hsm_i = hsm[i]
+        area_i = vol[i] / H[i]
+        w = area_i * W(kernel_id, 0.0, hsm_i, dim)
         sw = w
         sx = w * vxi
         sy = w * vyi
@@ -159,13 +159,13 @@ def mix_velocities(x, v, vol, H, hsm, active, phase, nreal, kernel_id, dim, c_la
             j = nbr[k]
             if j >= nreal or not active[j] or phase[j] != phase[i] or H[j] <= 0.0:
                 continue
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            dx = x_i - x[j, 0]
+            dy = y_i - x[j, 1]
             r = math.sqrt(dx * dx + dy * dy)
-            hij = 0.5 * (hi + hsm[j])
-            if r >= sup * hij:
+            hsm_ij = 0.5 * (hsm_i + hsm[j])
+            if r >= sup * hsm_ij:
                 continue
-            w = vol[j] / H[j] * W(kernel_id, r, hij, dim)
+            w = vol[j] / H[j] * W(kernel_id, r, hsm_ij, dim)
             sw += w
             sx += w * v[j, 0]
             sy += w * v[j, 1]
@@ -174,7 +174,7 @@ def mix_velocities(x, v, vol, H, hsm, active, phase, nreal, kernel_id, dim, c_la
         bx = sx / sw
         by = sy / sw
         du = math.sqrt((bx - vxi) ** 2 + (by - vyi) ** 2)
-        li = Ai if dim == 1 else math.sqrt(Ai)
+        li = area_i if dim == 1 else math.sqrt(area_i)
         f = c_lat * du * dt / li
         out[i, 0] = (vxi + f * bx) / (1.0 + f)
         out[i, 1] = (vyi + f * by) / (1.0 + f)

@@ -26,21 +26,21 @@ class Increment:
 
 
 @njit(cache=True)
-def cosine_update(pb, hn, dH, cos, gp, c_v, rho_prime, rho_w, drained, dt, phase_mask, out):
+def cosine_update(pb, hn, dH, cos, gp, c_v, rho_b, rho_w, drained, dt, phase_mask, out):
     """Quarter-cosine pore pressure (eq. 4.63), integrated exactly over dt:
     d(dp_b)/dt = rho' g_p dH/dt - beta dp_b,  beta = pi^2 c_v / (4 h^2); 0 where
     ``phase_mask`` is 0 (fluid nodes of a two-phase run)."""
     for i in range(pb.shape[0]):
-        h = hn[i]
-        if h <= 1e-9 or phase_mask[i] == 0:
+        hn_i = hn[i]
+        if hn_i <= 1e-9 or phase_mask[i] == 0:
             out[i] = 0.0
             continue
         if drained[i]:
             # a permeable base drains the whole column in this model (thesis 5.2)
-            out[i] = -rho_w * gp[i] / cos[i] * h if cos[i] > 0 else 0.0
+            out[i] = -rho_w * gp[i] / cos[i] * hn_i if cos[i] > 0 else 0.0
             continue
-        src = rho_prime * gp[i] * dH[i]
-        beta = math.pi * math.pi * c_v / (4.0 * h * h)
+        src = rho_b * gp[i] * dH[i]
+        beta = math.pi * math.pi * c_v / (4.0 * hn_i * hn_i)
         z = beta * dt
         if z < 1e-12:
             out[i] = pb[i] + src
@@ -77,10 +77,10 @@ class Drag:
         self.num = num
         n = model.n
         self.rho_a = np.where(model.phase == 0, phys.rho_s, phys.rho_w)
-        self.Kt = np.zeros(n)
+        self.k_tot = np.zeros(n)
         self.cnt = np.zeros(n, np.int64)
-        self.Ft = np.zeros(n)
-        self.Fm = np.zeros(n)
+        self.F_tot = np.zeros(n)
+        self.F_max = np.zeros(n)
         self.dv = np.zeros((n, 2))
         self.imp = np.zeros((n, 2))
         self.cap = -1
@@ -96,17 +96,17 @@ class Drag:
         if nl.n_pairs > self.cap:
             self.cap = int(nl.n_pairs * 1.25) + 16
             self.pj = np.zeros(self.cap, np.int32)
-            self.kv = np.zeros(self.cap)
+            self.k_pair = np.zeros(self.cap)
         n = P.n
-        A = np.where(P.H > 0, P.vol / np.maximum(P.H, 1e-300), 0.0)  # plan area of a node
+        area = np.where(P.H > 0, P.vol / np.maximum(P.H, 1e-300), 0.0)  # plan area of a node
         mass = self.rho_a * P.vol
-        twophase.drag_totals(P.x, A, rhs0.hmix, rhs0.por, P.hsm, P.phase, P.active, n, num.kernel_id,
+        twophase.drag_totals(P.x, area, rhs0.H_mix, rhs0.por, P.hsm, P.phase, P.active, n, num.kernel_id,
                              num.dim, phys.drag_law, phys.drag_params, num.kernel_scale, nl.off, nl.nbr,
-                             self.Kt, self.pj, self.kv, self.cnt)
-        twophase.drag_fractions(mass, P.active, n, self.Kt, dt, nl.off, self.pj, self.kv, self.cnt, self.Ft)
-        twophase.drag_fmax(P.active, n, self.Kt, self.Ft, nl.off, self.pj, self.cnt, self.Fm)
-        twophase.drag_exchange(P.v, mass, P.active, n, self.Kt, self.Ft, self.Fm, dt, nl.off, self.pj,
-                               self.kv, self.cnt, self.dv, self.imp)
+                             self.k_tot, self.pj, self.k_pair, self.cnt)
+        twophase.drag_fractions(mass, P.active, n, self.k_tot, dt, nl.off, self.pj, self.k_pair, self.cnt, self.F_tot)
+        twophase.drag_fmax(P.active, n, self.k_tot, self.F_tot, nl.off, self.pj, self.cnt, self.F_max)
+        twophase.drag_exchange(P.v, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
+                               self.k_pair, self.cnt, self.dv, self.imp)
         P.v += self.dv
         if num.dim == 1:
             P.v[:, 1] = 0.0
@@ -174,22 +174,22 @@ class CosinePore:
         self.two = two_phase
         self.mask = (P.phase == 0).astype(np.int8) if two_phase else np.ones(P.n, np.int8)
         self.out = np.zeros(P.n)
-        self.hmix = Lagged()
+        self.H_mix_lag = Lagged()
         if two_phase:
             P.pbar = COSINE_MEAN * P.pb
 
     def reorder(self, perm):
         self.mask = self.mask[perm]
-        self.hmix.reorder(perm)
+        self.H_mix_lag.reorder(perm)
 
     def __call__(self, P, rhs0, inc, dt):
         ph = self.phys
         if self.two:
-            hn = rhs0.hmix * rhs0.cos
-            dHm = rhs0.hmix - self.hmix.swap(rhs0.hmix)
+            hn = rhs0.H_mix * rhs0.cos
+            dH_mix = rhs0.H_mix - self.H_mix_lag.swap(rhs0.H_mix)
         else:
-            hn, dHm = rhs0.hn, inc.dH
-        cosine_update(P.pb, hn, dHm, rhs0.cos, rhs0.gp, ph.c_v, ph.rho_b, ph.rho_w, rhs0.drained, dt,
+            hn, dH_mix = rhs0.hn, inc.dH
+        cosine_update(P.pb, hn, dH_mix, rhs0.cos, rhs0.gp, ph.c_v, ph.rho_b, ph.rho_w, rhs0.drained, dt,
                       self.mask, self.out)
         P.pb, self.out = self.out, P.pb
         if self.two:
@@ -218,7 +218,7 @@ class FdPore:
         self.E_m = np.full(n, phys.E_m)
         self.zeros = np.zeros(n)
         self.fluid = (P.phase != 0) if two_phase else None
-        self.hmix = Lagged()
+        self.H_mix_lag = Lagged()
         self.w = np.zeros((n, 2))
         self.rate = np.zeros(n)
 
@@ -226,35 +226,35 @@ class FdPore:
         self.c_v, self.E_m = self.c_v[perm], self.E_m[perm]
         if self.fluid is not None:
             self.fluid = self.fluid[perm]
-        self.hmix.reorder(perm)
+        self.H_mix_lag.reorder(perm)
 
     def porosity_change(self, P, rhs0, dt):
         """(n at the start of the step, n at its end) at the solid nodes: the porosity moves
         only by the fluid's flux through the skeleton (``twophase.porosity_rate``)."""
-        n0 = np.clip(rhs0.por, 0.0, 0.999)
+        por0 = np.clip(rhs0.por, 0.0, 0.999)
         if not self.phys.fd_porosity:
-            return n0, n0
+            return por0, por0
         m, num = self.model, self.num
         nl = m.nl
         nl.ensure(P.x, P.v, P.hsm, P.active)
-        twophase.porosity_rate(P.x, P.v, P.vol, P.hsm, P.phase, P.active, P.n, rhs0.hmix, rhs0.por,
+        twophase.porosity_rate(P.x, P.v, P.vol, P.hsm, P.phase, P.active, P.n, rhs0.H_mix, rhs0.por,
                                num.kernel_id, num.dim, num.kernel_scale, nl.off, nl.nbr, self.w, self.rate)
-        return n0, np.clip(n0 + dt * self.rate, 0.0, 0.999)
+        return por0, np.clip(por0 + dt * self.rate, 0.0, 0.999)
 
     def __call__(self, P, rhs0, inc, dt):
         ph = self.phys
         if self.two:
-            hmix = rhs0.hmix * rhs0.cos
-            dHm = rhs0.hmix - self.hmix.swap(rhs0.hmix)
-            h_old = np.maximum(hmix - dHm * rhs0.cos, 0.0)
-            n_old, n_new = self.porosity_change(P, rhs0, dt)
-            fd_column.fd_step(P.p, h_old, hmix, n_old, n_new,
+            hn_mix = rhs0.H_mix * rhs0.cos
+            dH_mix = rhs0.H_mix - self.H_mix_lag.swap(rhs0.H_mix)
+            hn_old = np.maximum(hn_mix - dH_mix * rhs0.cos, 0.0)
+            por_old, por_new = self.porosity_change(P, rhs0, dt)
+            fd_column.fd_step(P.p, hn_old, hn_mix, por_old, por_new,
                               self.c_v, self.E_m, ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
                               ph.fd_scheme, ph.fd_theta, self.out)
             self.out[self.fluid] = 0.0
         else:
-            h_new = np.maximum(rhs0.hn + inc.dH * rhs0.cos, 0.0)
-            fd_column.fd_step(P.p, rhs0.hn, h_new, self.zeros, self.zeros, self.c_v, self.E_m,
+            hn_new = np.maximum(rhs0.hn + inc.dH * rhs0.cos, 0.0)
+            fd_column.fd_step(P.p, rhs0.hn, hn_new, self.zeros, self.zeros, self.c_v, self.E_m,
                               ph.rho_b * rhs0.gn, ph.rho_w * rhs0.gn, rhs0.drained, dt,
                               ph.fd_scheme, ph.fd_theta, self.out)
         P.p, self.out = self.out, P.p
@@ -280,8 +280,8 @@ class Smoothing:
 
     def __call__(self, P, rhs0, inc, dt):
         if self.kind == "monaghan":
-            Hs = np.maximum(P.H + inc.dH, 1e-12)
-            P.hsm = np.clip(self.kmon * (P.vol / Hs) ** (1.0 / self.dim), self.lo, self.hi)
+            H_new = np.maximum(P.H + inc.dH, 1e-12)
+            P.hsm = np.clip(self.kmon * (P.vol / H_new) ** (1.0 / self.dim), self.lo, self.hi)
         else:
             ratio = np.maximum(1.0 + inc.dH / np.maximum(P.H, 1e-12), 1e-3)
             P.hsm = np.clip(P.hsm * ratio ** (-1.0 / self.dim), self.lo, self.hi)

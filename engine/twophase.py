@@ -11,8 +11,8 @@ Pressure per unit density of phase a (docs/model.md section 3, pressure conventi
 
 in the symmetric SPH form over the node's own phase, plus the interface term
 ``(1/2 rho_w g_p h^2 + dp_w h) grad(n_a) / (rho_a h_a)`` with ``n_w = n``, ``n_s = 1 - n``;
-``dp_w`` is the depth-averaged excess pore pressure (the overbar of eq. 3.164-3.169: the
-integral of the pore pressure over the depth is ``1/2 rho_w g h^2 + dp_w h``), the mean of the
+``dp_w`` is the depth-averaged excess pore pressure (``pbar``, ``pbar_mix`` in the code; the
+overbar of eq. 3.164-3.169: the integral of the pore pressure over the depth is ``1/2 rho_w g h^2 + dp_w h``), the mean of the
 SPH-FD column or 2/pi of the quarter cosine's basal value; the basal laws take the basal
 excess (eq. 2.99). Over a drained rack the basal excess is ``-rho_w g h`` while the column
 above keeps its own: the basal value in the pressures would make the fluid's negative.
@@ -44,51 +44,51 @@ from engine.kernels import W, W_dW, support
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def depth2(x, v, vol, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
-           H_own, Hsum_own, H_oth, v_oth, pb_oth, cnt, pj, pdx, pdy, pdw):
+def depth2(x, v, vol, inv, hsm, phase, pbar, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
+           H, Hsum, H_oth, v_oth, pbar_oth, cnt, pj, pdx, pdy, pdw):
     """Own-phase (Shepard) depth, the other phase's depth, velocity and basal excess pore
     pressure at every node, over node i and its Verlet list; the own-phase pairs inside the
     support are kept for ``forces2`` at ``off[i] : off[i] + cnt[i]`` (as ``sph.depth``)."""
     sup = support(kernel_id)
     for i in prange(nreal):
-        H_own[i] = 0.0
-        Hsum_own[i] = 0.0
+        H[i] = 0.0
+        Hsum[i] = 0.0
         H_oth[i] = 0.0
         v_oth[i, 0] = 0.0
         v_oth[i, 1] = 0.0
-        pb_oth[i] = 0.0
+        pbar_oth[i] = 0.0
         cnt[i] = 0
         if not active[i]:
             continue
-        xi = x[i, 0]
-        yi = x[i, 1]
-        hi = hsm[i]
+        x_i = x[i, 0]
+        y_i = x[i, 1]
+        hsm_i = hsm[i]
         ph = phase[i]
-        w0 = W(kernel_id, 0.0, hi, dim)
+        w0 = W(kernel_id, 0.0, hsm_i, dim)
         num = vol[i] * w0
-        den = inv_prev[i] * w0
+        den = inv[i] * w0
         on = 0.0
         ovx = 0.0
         ovy = 0.0
-        opb = 0.0
+        opbar = 0.0
         c = off[i]
         for k in range(off[i], off[i + 1]):
             j = nbr[k]
             if not active[j]:
                 continue
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            dx = x_i - x[j, 0]
+            dy = y_i - x[j, 1]
             r2 = dx * dx + dy * dy
-            hij = 0.5 * (hi + hsm[j])
-            rs = sup * hij
+            hsm_ij = 0.5 * (hsm_i + hsm[j])
+            rs = sup * hsm_ij
             if r2 >= rs * rs:
                 continue
             r = math.sqrt(r2)
-            w, dw = W_dW(kernel_id, r, hij, dim)
+            w, dw = W_dW(kernel_id, r, hsm_ij, dim)
             mw = vol[j] * w
             if phase[j] == ph:
                 num += mw
-                den += inv_prev[j] * w
+                den += inv[j] * w
                 pj[c] = j
                 pdx[c] = dx
                 pdy[c] = dy
@@ -98,19 +98,19 @@ def depth2(x, v, vol, inv_prev, hsm, phase, pb, active, nreal, kernel_id, dim, s
                 on += mw
                 ovx += mw * v[j, 0]
                 ovy += mw * v[j, 1]
-                opb += mw * pb[j]
+                opbar += mw * pbar[j]
         cnt[i] = c - off[i]
-        Hsum_own[i] = num * scale
-        H_own[i] = num / den if (shepard and den > 0.0) else num * scale
+        Hsum[i] = num * scale
+        H[i] = num / den if (shepard and den > 0.0) else num * scale
         H_oth[i] = on * scale
         if on > 0.0:
             v_oth[i, 0] = ovx / on
             v_oth[i, 1] = ovy / on
-            pb_oth[i] = opb / on
+            pbar_oth[i] = opbar / on
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def forces2(v, vol, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, pdx, pdy, pdw,
+def forces2(v, vol, H, hsm, Pd, na, active, nreal, alpha, cw, off, cnt, pj, pdx, pdy, pdw,
             acc, dHdt, vrel, gradn):
     """Own-phase symmetric pressure force with P/H^2 = Pd, viscosity, continuity, grad(n_a),
     over the own-phase pairs kept by depth2."""
@@ -138,7 +138,7 @@ def forces2(v, vol, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, p
             r2 = dx * dx + dy * dy
             if r2 == 0.0:
                 continue
-            hij = 0.5 * (hsm[i] + hsm[j])
+            hsm_ij = 0.5 * (hsm[i] + hsm[j])
             dw = pdw[k]
             gx = dw * dx
             gy = dw * dy
@@ -147,14 +147,14 @@ def forces2(v, vol, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, p
             term = Pd[i] + Pd[j]
             vdotr = dvx * dx + dvy * dy
             if vdotr < 0.0 and alpha > 0.0:
-                mu = hij * vdotr / (r2 + 0.01 * hij * hij)
-                term += -alpha * 0.5 * (cwave[i] + cwave[j]) * mu / (0.5 * (H[i] + H[j]))
+                mu_ij = hsm_ij * vdotr / (r2 + 0.01 * hsm_ij * hsm_ij)
+                term += -alpha * 0.5 * (cw[i] + cw[j]) * mu_ij / (0.5 * (H[i] + H[j]))
             ax -= vol[j] * term * gx
             ay -= vol[j] * term * gy
             dh += vol[j] * (dvx * gx + dvy * gy)
-            aj = vol[j] / H[j]
-            gnx += aj * (na[j] - na[i]) * gx
-            gny += aj * (na[j] - na[i]) * gy
+            area_j = vol[j] / H[j]
+            gnx += area_j * (na[j] - na[i]) * gx
+            gny += area_j * (na[j] - na[i]) * gy
             s2 = dvx * dvx + dvy * dvy
             if s2 > vr:
                 vr = s2
@@ -167,12 +167,12 @@ def forces2(v, vol, H, hsm, Pd, na, active, nreal, alpha, cwave, off, cnt, pj, p
 
 
 @njit(cache=True, fastmath=True)
-def fields2(H_own, H_oth, pb, pb_oth, phase, n, n0, hmix, por, dp, buoy, na):
-    """Per node of the two-phase model: mixture depth h = h_s + h_w, porosity n = h_w / h,
-    the excess pore pressure dp_w of the phase pressures seen by the node (``pb``: the solid
-    nodes' depth-averaged excess, eq. 3.164-3.169; ``pb_oth`` its interpolation at the fluid
-    nodes), the Archimedes buoyancy depth of a
-    solid node and the node's volume fraction n_a (n_w = n, n_s = 1 - n).
+def fields2(H, H_oth, pbar, pbar_oth, phase, nreal, por0, H_mix, por, pbar_mix, buoy, na):
+    """Per node of the two-phase model: mixture depth ``H_mix`` = h_s + h_w, porosity
+    ``por`` n = h_w / h, the depth-averaged excess pore pressure of the phase pressures seen by
+    the node ``pbar_mix`` (``pbar``: the solid nodes' own, eq. 3.164-3.169; ``pbar_oth`` its
+    interpolation at the fluid nodes), the Archimedes buoyancy depth ``buoy`` of a solid node
+    and the node's volume fraction ``na`` n_a (n_w = n, n_s = 1 - n).
 
     Buoyancy: the skeleton of a solid depth h_s packed at the release porosity n0 holds the
     pore volume n0 / (1 - n0) h_s; the fluid depth h_w fills it from the base, so the solid
@@ -180,65 +180,65 @@ def fields2(H_own, H_oth, pb, pb_oth, phase, n, n0, hmix, por, dp, buoy, na):
     (h_w >= n0 / (1 - n0) h_s, at any n0), less where the fluid has run off. The grain
     contacts of a saturated solid then carry (rho_s - rho_w) g h_s = (rho - rho_w) g h, the
     effective weight of the thesis's frictional law (eq. 2.99, 2.101)."""
-    f = (1.0 - n0) / n0 if n0 > 0.0 else 0.0
-    for i in range(n):
+    f = (1.0 - por0) / por0 if por0 > 0.0 else 0.0
+    for i in range(nreal):
         s = phase[i] == 0
-        hm = H_own[i] + H_oth[i]
-        hmix[i] = hm
-        Hw = H_oth[i] if s else H_own[i]
-        p = Hw / hm if hm > 0.0 else 0.0
-        por[i] = p
-        dp[i] = pb[i] if s else pb_oth[i]
-        buoy[i] = min(H_oth[i] * f, H_own[i]) if s else 0.0
-        na[i] = 1.0 - p if s else p
+        H_mix_i = H[i] + H_oth[i]
+        H_mix[i] = H_mix_i
+        H_w = H_oth[i] if s else H[i]
+        por_i = H_w / H_mix_i if H_mix_i > 0.0 else 0.0
+        por[i] = por_i
+        pbar_mix[i] = pbar[i] if s else pbar_oth[i]
+        buoy[i] = min(H_oth[i] * f, H[i]) if s else 0.0
+        na[i] = 1.0 - por_i if s else por_i
 
 
 @njit(cache=True, fastmath=True)
-def pressure2(H_own, hmix, por, dp, phase, gp, rho_s, rho_w, n, Pd, cw, coef):
+def pressure2(H, H_mix, por, pbar_mix, phase, gp, rho_s, rho_w, nreal, Pd, cw, coef):
     """P/H^2 of the own phase (thesis 3.4-3.5): ``1/2 g_p h / H_a -+ dp h n / (rho_a H_a^2)``,
     the wave speed sqrt(g_p h), and the coefficient of grad(n_a) in the interface term."""
-    for i in range(n):
+    for i in range(nreal):
         s = phase[i] == 0
         rho_a = rho_s if s else rho_w
-        H = H_own[i]
-        Hs = H if H > 1e-12 else 1e-12
+        H_i = H[i]
+        H_pos = H_i if H_i > 1e-12 else 1e-12
         sign = -1.0 if s else 1.0
-        hm = hmix[i]
-        if H > 0.0:
-            Pd[i] = 0.5 * gp[i] * hm / Hs + sign * dp[i] * hm * por[i] / (rho_a * Hs * Hs)
-            coef[i] = (0.5 * rho_w * gp[i] * hm * hm + dp[i] * hm) / (rho_a * Hs)
+        H_mix_i = H_mix[i]
+        if H_i > 0.0:
+            Pd[i] = 0.5 * gp[i] * H_mix_i / H_pos + sign * pbar_mix[i] * H_mix_i * por[i] / (rho_a * H_pos * H_pos)
+            coef[i] = (0.5 * rho_w * gp[i] * H_mix_i * H_mix_i + pbar_mix[i] * H_mix_i) / (rho_a * H_pos)
         else:
             Pd[i] = 0.0
             coef[i] = 0.0
-        c2 = gp[i] * hm
+        c2 = gp[i] * H_mix_i
         cw[i] = math.sqrt(c2) if c2 > 0.0 else 0.0
 
 
 @njit(cache=True, inline="always")
-def _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale):
+def _kij(i, j, x, area, H_mix, por, hsm, kernel_id, dim, sup, law_id, dparams, scale):
     dx = x[i, 0] - x[j, 0]
     dy = x[i, 1] - x[j, 1]
     r2 = dx * dx + dy * dy
-    hij = 0.5 * (hsm[i] + hsm[j])
-    if r2 >= (sup * hij) ** 2:
+    hsm_ij = 0.5 * (hsm[i] + hsm[j])
+    if r2 >= (sup * hsm_ij) ** 2:
         return 0.0
-    nn = 0.5 * (n[i] + n[j])
-    if nn < 1e-6:
-        nn = 1e-6
-    elif nn > 1.0 - 1e-6:
-        nn = 1.0 - 1e-6
-    C = drag_coeff(law_id, nn, dparams)
-    return C * 0.5 * (hmix[i] + hmix[j]) * A[i] * A[j] * W(kernel_id, math.sqrt(r2), hij, dim) * scale
+    por_ij = 0.5 * (por[i] + por[j])
+    if por_ij < 1e-6:
+        por_ij = 1e-6
+    elif por_ij > 1.0 - 1e-6:
+        por_ij = 1.0 - 1e-6
+    C = drag_coeff(law_id, por_ij, dparams)
+    return C * 0.5 * (H_mix[i] + H_mix[j]) * area[i] * area[j] * W(kernel_id, math.sqrt(r2), hsm_ij, dim) * scale
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
-                off, nbr, Ktot, pj, kv, cnt):
+def drag_totals(x, area, H_mix, por, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
+                off, nbr, k_tot, pj, k_pair, cnt):
     """K_i = sum_j K_ij over the other phase's nodes j of node i's Verlet list (ghosts
-    excluded); the partners and their K_ij are kept in pj, kv at off[i] : off[i] + cnt[i]."""
+    excluded); the partners and their K_ij are kept in pj, k_pair at off[i] : off[i] + cnt[i]."""
     sup = support(kernel_id)
     for i in prange(nreal):
-        Ktot[i] = 0.0
+        k_tot[i] = 0.0
         cnt[i] = 0
         if not active[i]:
             continue
@@ -248,83 +248,83 @@ def drag_totals(x, A, hmix, n, hsm, phase, active, nreal, kernel_id, dim, law_id
             j = nbr[k]
             if j >= nreal or phase[j] == phase[i] or not active[j]:
                 continue
-            K = _kij(i, j, x, A, hmix, n, hsm, kernel_id, dim, sup, law_id, dparams, scale)
-            if K <= 0.0:
+            k_ij = _kij(i, j, x, area, H_mix, por, hsm, kernel_id, dim, sup, law_id, dparams, scale)
+            if k_ij <= 0.0:
                 continue
-            s += K
+            s += k_ij
             pj[c] = j
-            kv[c] = K
+            k_pair[c] = k_ij
             c += 1
-        Ktot[i] = s
+        k_tot[i] = s
         cnt[i] = c - off[i]
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_fractions(mass, active, nreal, Ktot, dt, off, pj, kv, cnt, Ftot):
+def drag_fractions(mass, active, nreal, k_tot, dt, off, pj, k_pair, cnt, F_tot):
     """F_i = sum_j K_ij phi_ij / m_i: the fraction of the way node i moves toward its partners."""
     for i in prange(nreal):
-        Ftot[i] = 0.0
-        if not active[i] or Ktot[i] <= 0.0:
+        F_tot[i] = 0.0
+        if not active[i] or k_tot[i] <= 0.0:
             continue
-        li = Ktot[i] / mass[i]
+        li = k_tot[i] / mass[i]
         s = 0.0
         for k in range(off[i], off[i] + cnt[i]):
             j = pj[k]
-            if Ktot[j] <= 0.0:
+            if k_tot[j] <= 0.0:
                 continue
-            lam = li + Ktot[j] / mass[j]
-            z = lam * dt
-            phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
-            s += kv[k] * phi
-        Ftot[i] = s / mass[i]
+            lam_ij = li + k_tot[j] / mass[j]
+            z = lam_ij * dt
+            phi = (1.0 - math.exp(-z)) / lam_ij if z > 1e-12 else dt
+            s += k_pair[k] * phi
+        F_tot[i] = s / mass[i]
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_fmax(active, nreal, Ktot, Ftot, off, pj, cnt, Fmax):
+def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
     """Fmax_i = max over partners j of F_i + F_j (the pair limiter of drag_exchange)."""
     for i in prange(nreal):
-        Fmax[i] = 0.0
-        if not active[i] or Ktot[i] <= 0.0:
+        F_max[i] = 0.0
+        if not active[i] or k_tot[i] <= 0.0:
             continue
         m = 0.0
         for k in range(off[i], off[i] + cnt[i]):
             j = pj[k]
-            if Ktot[j] <= 0.0:
+            if k_tot[j] <= 0.0:
                 continue
-            f = Ftot[i] + Ftot[j]
+            f = F_tot[i] + F_tot[j]
             if f > m:
                 m = f
-        Fmax[i] = m
+        F_max[i] = m
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_exchange(v, mass, active, nreal, Ktot, Ftot, Fmax, dt, off, pj, kv, cnt, dv, impulse):
+def drag_exchange(v, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check)."""
     for i in prange(nreal):
         dv[i, 0] = 0.0
         dv[i, 1] = 0.0
         impulse[i, 0] = 0.0
         impulse[i, 1] = 0.0
-        if not active[i] or Ktot[i] <= 0.0:
+        if not active[i] or k_tot[i] <= 0.0:
             continue
         jx = 0.0
         jy = 0.0
-        li = Ktot[i] / mass[i]
+        li = k_tot[i] / mass[i]
         for k in range(off[i], off[i] + cnt[i]):
             j = pj[k]
-            if Ktot[j] <= 0.0:
+            if k_tot[j] <= 0.0:
                 continue
-            K = kv[k]
-            lam = li + Ktot[j] / mass[j]
-            z = lam * dt
-            phi = (1.0 - math.exp(-z)) / lam if z > 1e-12 else dt
+            k_ij = k_pair[k]
+            lam_ij = li + k_tot[j] / mass[j]
+            z = lam_ij * dt
+            phi = (1.0 - math.exp(-z)) / lam_ij if z > 1e-12 else dt
             # symmetric limiter: no pair moves its nodes past each other (the pair's
             # impulse is scaled by 1 / max(1, Fmax_i, Fmax_j); 1 in uniform interiors)
-            ff = max(Fmax[i], Fmax[j])
+            ff = max(F_max[i], F_max[j])
             if ff > 1.0:
                 phi /= ff
-            jx += K * (v[j, 0] - v[i, 0]) * phi
-            jy += K * (v[j, 1] - v[i, 1]) * phi
+            jx += k_ij * (v[j, 0] - v[i, 0]) * phi
+            jy += k_ij * (v[j, 1] - v[i, 1]) * phi
         impulse[i, 0] = jx
         impulse[i, 1] = jy
         dv[i, 0] = jx / mass[i]
@@ -332,7 +332,7 @@ def drag_exchange(v, mass, active, nreal, Ktot, Ftot, Fmax, dt, off, pj, kv, cnt
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def porosity_rate(x, v, vol, hsm, phase, active, nreal, hmix, por, kernel_id, dim, scale, off, nbr, w, rate):
+def porosity_rate(x, v, vol, hsm, phase, active, nreal, H_mix, por, kernel_id, dim, scale, off, nbr, w, rate):
     """The skeleton's porosity rate at the solid nodes, from the fluid's flux through it.
 
     With ``h_s``, ``h_w`` each conserved (``dh_a/dt + div(h_a v_a) = 0``) and ``n = h_w / h``,
@@ -361,10 +361,10 @@ def porosity_rate(x, v, vol, hsm, phase, active, nreal, hmix, por, kernel_id, di
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
             r2 = dx * dx + dy * dy
-            hij = 0.5 * (hsm[i] + hsm[j])
-            if r2 >= (sup * hij) ** 2:
+            hsm_ij = 0.5 * (hsm[i] + hsm[j])
+            if r2 >= (sup * hsm_ij) ** 2:
                 continue
-            ww = vol[i] * W(kernel_id, math.sqrt(r2), hij, dim)
+            ww = vol[i] * W(kernel_id, math.sqrt(r2), hsm_ij, dim)
             sw += ww
             sx += ww * v[i, 0]
             sy += ww * v[i, 1]
@@ -373,7 +373,7 @@ def porosity_rate(x, v, vol, hsm, phase, active, nreal, hmix, por, kernel_id, di
             w[j, 1] = v[j, 1] - sy / sw
     for i in prange(nreal):
         rate[i] = 0.0
-        if not active[i] or phase[i] != 0 or hmix[i] <= 0.0:
+        if not active[i] or phase[i] != 0 or H_mix[i] <= 0.0:
             continue
         s = 0.0
         for k in range(off[i], off[i + 1]):
@@ -383,10 +383,10 @@ def porosity_rate(x, v, vol, hsm, phase, active, nreal, hmix, por, kernel_id, di
             dx = x[i, 0] - x[j, 0]
             dy = x[i, 1] - x[j, 1]
             r2 = dx * dx + dy * dy
-            hij = 0.5 * (hsm[i] + hsm[j])
-            if r2 >= (sup * hij) ** 2 or r2 == 0.0:
+            hsm_ij = 0.5 * (hsm[i] + hsm[j])
+            if r2 >= (sup * hsm_ij) ** 2 or r2 == 0.0:
                 continue
             r = math.sqrt(r2)
-            _, dw = W_dW(kernel_id, r, hij, dim)
+            _, dw = W_dW(kernel_id, r, hsm_ij, dim)
             s += vol[j] * (w[j, 0] * dx + w[j, 1] * dy) * dw / r
-        rate[i] = -(1.0 - por[i]) * s * scale / hmix[i]
+        rate[i] = -(1.0 - por[i]) * s * scale / H_mix[i]

@@ -197,37 +197,7 @@ def test_helpers():
     c_v = np.array([1e-3, 0.0])
     assert fd.ftcs_stable_dt(h, c_v, 5) == pytest.approx(4.0 / 16 / 2e-3)
     one = np.ones(2)
-    with pytest.raises(ValueError):
-        fd.fd_step(
-            prof,
-            one,
-            one,
-            0 * one,
-            0 * one,
-            one,
-            one,
-            one,
-            one,
-            np.array([False, False]),
-            0.1,
-            3,
-            0.5,
-            np.empty_like(prof),
-        )
-    with pytest.raises(ValueError):
-        fd.fd_step(
-            prof,
-            one,
-            one,
-            0 * one,
-            0 * one,
-            one,
-            one,
-            one,
-            one,
-            np.array([False, False]),
-            0.1,
-            1,
-            1.5,
-            np.empty_like(prof),
-        )
+    for scheme, fd_theta in ((3, 0.5), (1, 1.5)):  # an unknown scheme id, theta outside [0, 1]
+        with pytest.raises(ValueError):
+            fd.fd_step(prof, one, one, 0 * one, 0 * one, one, one, one, one, np.array([False, False]),
+                       0.1, scheme, fd_theta, np.empty_like(prof))

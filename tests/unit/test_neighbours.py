@@ -132,7 +132,7 @@ def test_wall_ghosts_are_listed():
     nl = VerletList(SUP, 0.1, walls)
     nl.rebuild(x, np.zeros_like(x), h, act)
     assert list(nl.src) == [0]  # only node 0 lies within sup h + skin of the wall
-    assert np.allclose(nl.X[3], [-0.2, 0.0])
+    assert np.allclose(nl.x_ext[3], [-0.2, 0.0])
     pairs = _listed(nl)
     assert (0, 3) in pairs and (1, 3) not in pairs  # |1.15 - (-0.2)| = 1.35 > 1.0 + skin 0.1
     assert (0, 1) in pairs and (2, 1) not in pairs

@@ -85,7 +85,7 @@ def test_streamed_file_equals_the_recorder_grids(tmp_path, spy, name):
             prof = seen.profiles
             n = len(prof[0]["x"])
             assert ds.sizes["node"] == n
-            for var, key in (("node_x", "x"), ("node_depth", "h"), ("node_speed", "speed"),
+            for var, key in (("node_x", "x"), ("node_depth", "hn"), ("node_speed", "speed"),
                              ("node_basal_excess_pore_pressure", "pb"), ("node_phase", "phase")):
                 assert ds[var].dims == ("time", "node"), var
                 np.testing.assert_array_equal(ds[var].values, np.stack([p[key] for p in prof]), err_msg=var)

@@ -132,7 +132,7 @@ def run_bend(tmp_dir, numerics: dict | None = None, mu: float = MU, xi: float = 
 
     def on_output(snap):
         snaps.append(snap)
-        grids.append(rec.grid({**snap, "p_rel": np.zeros_like(snap["h"])})["depth"])
+        grids.append(rec.grid({**snap, "p_rel": np.zeros_like(snap["hn"])})["depth"])
 
     simulate(P, scene.terrain, scene.walls, phys, num, T_END, output_interval, on_output=on_output)
     return scene, snaps, grids
@@ -141,8 +141,8 @@ def run_bend(tmp_dir, numerics: dict | None = None, mu: float = MU, xi: float = 
 def tilt(snap, sector):
     """(dh = B x the least-squares slope of h against n, <V^2> volume-weighted, nodes) over the
     active nodes selected by ``sector(s, n, phi)`` with |n| < B/2 - 1 m."""
-    a = snap["active"] & (snap["h"] > 0)
-    x, h, V, M = snap["x"][a], snap["h"][a], snap["speed"][a], snap["vol"][a]
+    a = snap["active"] & (snap["hn"] > 0)
+    x, h, V, M = snap["x"][a], snap["hn"][a], snap["speed"][a], snap["vol"][a]
     s, n, phi = channel_coords(x[:, 0], x[:, 1])
     k = sector(s, n, phi) & (np.abs(n) < B / 2 - 1.0)
     if k.sum() < 30:

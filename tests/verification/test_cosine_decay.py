@@ -55,7 +55,7 @@ def test_layer_stays_put(run):
     output, and no node moves by more than 1 % of the spacing."""
     scene, sink, res = run
     for p in sink.profiles:
-        assert np.all(np.abs(p["h"] - H) < 0.005 * H), (p["t"], p["h"].min(), p["h"].max())
+        assert np.all(np.abs(p["hn"] - H) < 0.005 * H), (p["t"], p["hn"].min(), p["hn"].max())
     assert np.abs(res.particles.x[:, 0] - scene.x[:, 0]).max() < 0.01 * scene.spacing
 
 
@@ -81,7 +81,7 @@ def test_decay_rate_matches_engine_depth(run):
     checked = [p for p in sink.profiles[1:] if BETA * p["t"] <= 3.0 + 1e-9]
     assert len(checked) >= 10
     for p in checked:
-        h_e = p["h"]
+        h_e = p["hn"]
         ex = np.exp(-math.pi ** 2 * C_V * p["t"] / (4 * h_e ** 2))
         err = float(np.abs(p["pb"] / p0 / ex - 1.0).max())
         assert err < 1e-3, (p["t"], err, h_e.mean())

@@ -50,8 +50,8 @@ def check_conservation_and_sanity(scene, rec, res, profiles):
         assert np.all(np.isfinite(arr))
     assert np.all(P.H[P.active] >= 0.0)
     for p in profiles:
-        assert np.all(np.isfinite(p["h"])) and np.all(np.isfinite(p["speed"]))
-        assert np.all(p["h"] >= 0.0)
+        assert np.all(np.isfinite(p["hn"])) and np.all(np.isfinite(p["speed"]))
+        assert np.all(p["hn"] >= 0.0)
     for k in ("depth", "speed"):
         assert np.all(np.isfinite(rec.last[k])) and np.all(rec.last[k] >= 0.0)
 
@@ -86,7 +86,7 @@ def energy_bounds(scene, profiles):
     d0 = ter.sample(x0)
     Z0 = d0[:, 0]
     c0 = 1.0 / np.sqrt(1.0 + d0[:, 1] ** 2)
-    h0 = profiles[0]["h"]
+    h0 = profiles[0]["hn"]
     M = scene.vol
     out = []
     for p in profiles:
@@ -96,7 +96,7 @@ def energy_bounds(scene, profiles):
         drop = np.maximum(Z0 - d[:, 0], 0.0)
         node = float((p["speed"] - np.sqrt(2 * G * drop) - 2 * np.sqrt(G * h0)).max())
         ke = 0.5 * float(np.sum(M * p["speed"] ** 2))
-        rel = float(np.sum(M * G * (Z0 - d[:, 0]))) + 0.5 * G * float(np.sum(M * (c0 * h0 - c * p["h"])))
+        rel = float(np.sum(M * G * (Z0 - d[:, 0]))) + 0.5 * G * float(np.sum(M * (c0 * h0 - c * p["hn"])))
         out.append((p["t"], node, ke - rel, ke))
     return out
 

@@ -39,7 +39,7 @@ def _run(scn, record):
     out = []
 
     def on_output(s):
-        out.append((s["t"], s["pb"].copy(), s["h"].copy(), None if s["p_column"] is None else s["p_column"].copy()))
+        out.append((s["t"], s["pb"].copy(), s["hn"].copy(), None if s["p_column"] is None else s["p_column"].copy()))
 
     simulate(P, scene.terrain, scene.walls, phys, num, scn.scenario.end_time, scn.scenario.output_interval,
              on_output=on_output)

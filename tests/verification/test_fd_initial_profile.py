@@ -42,7 +42,7 @@ def _run(initial):
     frames = []
 
     def grab(s):
-        frames.append((s["t"], s["pb"].copy(), s["h"].copy(), s["p_column"].copy()))
+        frames.append((s["t"], s["pb"].copy(), s["hn"].copy(), s["p_column"].copy()))
 
     scene = api.build_scene(scn, None)
     phys, num, P, _ = api.prepare(scn, scene)

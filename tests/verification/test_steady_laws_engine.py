@@ -97,11 +97,11 @@ def test_engine_reaches_steady_speed(law):
     for p in sink.profiles:
         o = np.argsort(p["x"])
         m = o[int(0.4 * o.size):int(0.6 * o.size)]
-        assert np.all(np.abs(p["h"][m] - h) < 0.01 * h), (law, p["t"], p["h"][m].min(), p["h"][m].max())
+        assert np.all(np.abs(p["hn"][m] - h) < 0.01 * h), (law, p["t"], p["hn"][m].min(), p["hn"][m].max())
     assert abs(p["t"] - end) < 1e-6
     u = float(p["speed"][m].mean())
     ue = ufun(h, th)
     assert abs(u - ue) / ue < 0.01, f"{law}: u = {u:.5f} m/s vs steady {ue:.5f} m/s ({(u - ue) / ue:+.3%})"
-    h_eng = float(p["h"][m].mean())
+    h_eng = float(p["hn"][m].mean())
     ue2 = ufun(h_eng, th)
     assert abs(u - ue2) / ue2 < 0.003, f"{law}: u = {u:.5f} vs steady at h = {h_eng:.5f}: {ue2:.5f}"

@@ -53,7 +53,7 @@ def run():
     out = []
     for p in sink.profiles:
         m = middle(p)
-        out.append((p["t"], p["speed"][m], p["h"][m]))
+        out.append((p["t"], p["speed"][m], p["hn"][m]))
     return out
 
 
