@@ -34,11 +34,11 @@ def source_key(package: Path | None = None) -> str:
     offset, a dispatcher), so the default cache lives in a folder per version of the sources:
     any change to them starts a fresh cache instead of loading stale machine code."""
     package = package or Path(__file__).resolve().parent
-    h = hashlib.sha1()
+    digest = hashlib.sha1()
     for f in sorted(package.glob("*.py")):
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:12]
+        digest.update(f.name.encode())
+        digest.update(f.read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def numba_cache_dir() -> Path:

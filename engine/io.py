@@ -43,7 +43,7 @@ def raster_header(path: Path, field: str) -> dict:
         blocks = ds.block_shapes or [(ds.height, ds.width)]
         return {"width": int(ds.width), "height": int(ds.height), "cells": int(ds.width) * int(ds.height),
                 "count": int(ds.count), "dtypes": list(ds.dtypes),
-                "block_cells": max(int(h) * int(w) for h, w in blocks)}
+                "block_cells": max(int(rows) * int(cols) for rows, cols in blocks)}
 
 
 def user_crs(value, field: str):

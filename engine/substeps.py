@@ -272,19 +272,20 @@ class Smoothing:
         self.dim = num.dim
         self.hsm0 = P.hsm.copy()
         self.kmon = self.hsm0 / np.maximum(P.vol / np.maximum(P.H, 1e-12), 1e-300) ** (1.0 / num.dim)
-        self.lo = 0.5 * self.hsm0
-        self.hi = num.hsm_max_factor * self.hsm0
+        self.hsm_lo = 0.5 * self.hsm0
+        self.hsm_hi = num.hsm_max_factor * self.hsm0
 
     def reorder(self, perm):
-        self.hsm0, self.kmon, self.lo, self.hi = (a[perm] for a in (self.hsm0, self.kmon, self.lo, self.hi))
+        arrays = (self.hsm0, self.kmon, self.hsm_lo, self.hsm_hi)
+        self.hsm0, self.kmon, self.hsm_lo, self.hsm_hi = (a[perm] for a in arrays)
 
     def __call__(self, P, rhs0, inc, dt):
         if self.kind == "monaghan":
             H_new = np.maximum(P.H + inc.dH, 1e-12)
-            P.hsm = np.clip(self.kmon * (P.vol / H_new) ** (1.0 / self.dim), self.lo, self.hi)
+            P.hsm = np.clip(self.kmon * (P.vol / H_new) ** (1.0 / self.dim), self.hsm_lo, self.hsm_hi)
         else:
             ratio = np.maximum(1.0 + inc.dH / np.maximum(P.H, 1e-12), 1e-3)
-            P.hsm = np.clip(P.hsm * ratio ** (-1.0 / self.dim), self.lo, self.hi)
+            P.hsm = np.clip(P.hsm * ratio ** (-1.0 / self.dim), self.hsm_lo, self.hsm_hi)
 
 
 class LeaveDomain:
