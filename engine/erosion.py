@@ -48,13 +48,16 @@ def _demand(x, v, hn, speed, grad, cos, area, active, solid, law_id, params, dt,
 
 
 @njit(cache=True)
-def _apply(dv, cell_of, demand, avail_vol, taken):
+def _apply(dv, cell_of, demand, cells, avail_vol, taken):
+    """Cap each node's dv where its cell's demand exceeds what the cell has left
+    (``avail_vol[k]`` for the flat cell ``cells[k]``, sorted); ``taken`` per flat cell."""
     for i in range(dv.shape[0]):
         c = cell_of[i]
         if c < 0:
             continue
-        if demand[c] > avail_vol[c]:
-            f = avail_vol[c] / demand[c] if demand[c] > 0 else 0.0
+        left = avail_vol[np.searchsorted(cells, c)]
+        if demand[c] > left:
+            f = left / demand[c] if demand[c] > 0 else 0.0
             dv[i] *= f
         taken[c] += dv[i]
 
@@ -82,6 +85,8 @@ class Entrainment:
         self.volume_eroded = 0.0
         self.volume_added_phase = [0.0, 0.0]  # what joined the solid (or mixture) and fluid nodes
         self.por_bed = por_bed  # two-phase: the pore water of the bed joins the fluid nodes
+        self._demand = np.zeros(0)  # per flat DTM cell, kept between steps (zeroed where used)
+        self._taken = np.zeros(0)
 
     @property
     def terrain(self):
@@ -94,22 +99,29 @@ class Entrainment:
         solid = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
         dv = np.zeros(P.n)
         cell = np.full(P.n, -1, np.int64)
-        demand = np.zeros(ny * nx)
+        if self._demand.shape[0] != ny * nx:
+            self._demand = np.zeros(ny * nx)
+            self._taken = np.zeros(ny * nx)
+        demand, taken = self._demand, self._taken  # zero outside the cells of a step
         _demand(P.x, P.v, rhs0.hn, rhs0.speed, rhs0.grad, rhs0.cos, area, P.active, solid, self.law_id, self.params, dt,
                 ter.x0, ter.y0, ter.dx, ter.dy, ny, nx, cell, dv, demand)
+        cells = np.unique(cell[cell >= 0])  # the DTM cells (flat) some node erodes this step
         if not dv.any():
+            demand[cells] = 0.0
             return
-        left = (self.avail - self.eroded).ravel() * self.cell_area
-        taken = np.zeros(ny * nx)
-        _apply(dv, cell, demand, np.maximum(left, 0.0), taken)
-        dz = (taken / self.cell_area).reshape(ny, nx)
-        dz = np.minimum(dz, np.maximum(self.avail - self.eroded, 0.0))
-        self.eroded += dz
-        ter.z = ter.z - dz
-        ter.update_derivatives()
+        avail, eroded, z = self.avail.ravel(), self.eroded.ravel(), ter.z.ravel()  # views
+        left = np.maximum(avail[cells] - eroded[cells], 0.0)
+        _apply(dv, cell, demand, cells, left * self.cell_area, taken)
+        dz = np.minimum(taken[cells] / self.cell_area, left)
+        eroded[cells] += dz
+        z[cells] -= dz
+        demand[cells] = 0.0
+        taken[cells] = 0.0
+        rows, cols = np.divmod(cells, nx)
+        ter.update_derivatives((int(rows.min()), int(rows.max())), (int(cols.min()), int(cols.max())))
         dvol = dv
         if P.phase is not None and self.por_bed > 0:
-            dvol = _split_two_phase(P, ter, dv, cell, ny * nx, self.por_bed)
+            dvol = _split_two_phase(P, ter, dv, cell, self.por_bed)
         vol_new = P.vol + dvol
         if P.phase is None:
             self.volume_added_phase[0] += float(dvol.sum())
@@ -126,41 +138,43 @@ class Entrainment:
         return self.eroded * self.cos
 
 
-def _split_two_phase(P, ter, dv, cell, ncell, por_bed):
+def _split_two_phase(P, ter, dv, cell, por_bed):
     """Two phases: the solid node keeps the grains (1 - por_bed) dv; the pore water por_bed dv of
     each DTM cell goes to the fluid nodes in that cell, in proportion to their volumes, or to
-    the nearest fluid node where the cell holds none. Returns the volume added per node."""
+    the nearest fluid node where the cell holds none. Returns the volume added per node.
+    The sums run over the cells eroded this step only (``cells``, sorted flat indices)."""
     dvol = np.zeros(P.n)
     solid = P.phase == 0
-    water = np.zeros(ncell)
-    np.add.at(water, cell[solid & (cell >= 0)], por_bed * dv[solid & (cell >= 0)])
+    src = solid & (cell >= 0)
+    cells, at = np.unique(cell[src], return_inverse=True)  # at: each source node's cell in cells
+    water = np.bincount(at, weights=por_bed * dv[src], minlength=cells.shape[0])
     dvol[solid] = (1.0 - por_bed) * dv[solid]
     fluid = (P.phase == 1) & P.active
     if fluid.any():
-        fx = P.x[fluid]
-        ter_cells = _cells_of(ter, fx)
-        vol_f = P.vol[fluid]
-        tot = np.zeros(ncell)
-        np.add.at(tot, ter_cells, vol_f)
-        share = np.where(tot[ter_cells] > 0, vol_f / np.maximum(tot[ter_cells], 1e-300), 0.0)
-        dvol[np.nonzero(fluid)[0]] += water[ter_cells] * share
+        fidx = np.nonzero(fluid)[0]
+        fcell = _cells_of(ter, P.x[fidx])
+        pos = np.minimum(np.searchsorted(cells, fcell), cells.shape[0] - 1)
+        inside = cells[pos] == fcell  # the fluid nodes standing in an eroded cell
+        vol_f = P.vol[fidx[inside]]
+        tot = np.bincount(pos[inside], weights=vol_f, minlength=cells.shape[0])
+        t = tot[pos[inside]]
+        share = np.where(t > 0, vol_f / np.maximum(t, 1e-300), 0.0)
+        dvol[fidx[inside]] += water[pos[inside]] * share
         left = np.where(tot > 0, 0.0, water)
     else:
         left = water
     # water of cells holding no fluid node goes to the fluid node nearest to the eroding solid
     # node (to the solid node itself, as bulk, when the run has no active fluid node at all)
     if left.any():
-        has = solid & (cell >= 0) & (dv > 0)
-        dem = np.zeros(ncell)
-        np.add.at(dem, cell[has], dv[has])
-        idx = np.nonzero(has)[0]
-        c = cell[idx]
+        has = dv[src] > 0
+        idx = np.nonzero(src)[0][has]
+        c = at[has]
+        dem = np.bincount(c, weights=dv[idx], minlength=cells.shape[0])
         w = np.where(dem[c] > 0, left[c] * dv[idx] / np.maximum(dem[c], 1e-300), 0.0)
         sel = w > 0
         if fluid.any():
             from scipy.spatial import cKDTree
 
-            fidx = np.nonzero(fluid)[0]
             _, k = cKDTree(P.x[fidx]).query(P.x[idx[sel]])
             np.add.at(dvol, fidx[k], w[sel])
         else:

@@ -16,6 +16,20 @@ import numpy as np
 from numba import njit
 
 
+def _derivatives(z: np.ndarray, dx: float, dy: float, full: tuple[bool, bool] | None = None):
+    """(z, zx, zy, zxx, zxy, zyy) of a grid by ``np.gradient``. ``full``: whether the whole grid
+    has more than one row and more than one column (a window of a grid may have fewer)."""
+    has_y, has_x = full if full is not None else (z.shape[0] > 1, z.shape[1] > 1)
+    has_y = has_y and z.shape[0] > 1
+    has_x = has_x and z.shape[1] > 1
+    zx = np.gradient(z, dx, axis=1) if has_x else np.zeros_like(z)
+    zy = np.gradient(z, dy, axis=0) if has_y else np.zeros_like(z)
+    zxx = np.gradient(zx, dx, axis=1) if has_x else np.zeros_like(z)
+    zxy = np.gradient(zx, dy, axis=0) if has_y else np.zeros_like(z)
+    zyy = np.gradient(zy, dy, axis=0) if has_y else np.zeros_like(z)
+    return z, zx, zy, zxx, zxy, zyy
+
+
 @dataclass
 class Terrain:
     z: np.ndarray  # (ny, nx) elevation (m), south-up
@@ -36,15 +50,26 @@ class Terrain:
     def shape(self):
         return self.z.shape
 
-    def update_derivatives(self):
+    def update_derivatives(self, rows: tuple[int, int] | None = None, cols: tuple[int, int] | None = None):
+        """``derivs`` from ``z``: central differences inside, one-sided at the edges (``np.gradient``).
+
+        ``rows``, ``cols``: the inclusive index ranges of the cells whose ``z`` changed since the
+        last update (entrainment lowers a few cells a step). Only the derivatives those cells
+        reach are recomputed, the second ones reaching two cells: the gradients are taken over
+        the changed block padded by four cells and their values two cells in copied back, the
+        same numbers a full update gives (the same differences of the same values)."""
         z = self.z
         ny, nx = z.shape
-        zx = np.gradient(z, self.dx, axis=1) if nx > 1 else np.zeros_like(z)
-        zy = np.gradient(z, self.dy, axis=0) if ny > 1 else np.zeros_like(z)
-        zxx = np.gradient(zx, self.dx, axis=1) if nx > 1 else np.zeros_like(z)
-        zxy = np.gradient(zx, self.dy, axis=0) if ny > 1 else np.zeros_like(z)
-        zyy = np.gradient(zy, self.dy, axis=0) if ny > 1 else np.zeros_like(z)
-        self.derivs = np.ascontiguousarray(np.stack([z, zx, zy, zxx, zxy, zyy]))
+        if self.derivs is None or rows is None or cols is None:
+            self.derivs = np.ascontiguousarray(np.stack(_derivatives(z, self.dx, self.dy)))
+            return
+        r0, r1 = max(rows[0] - 4, 0), min(rows[1] + 4, ny - 1)
+        c0, c1 = max(cols[0] - 4, 0), min(cols[1] + 4, nx - 1)
+        win = _derivatives(z[r0:r1 + 1, c0:c1 + 1], self.dx, self.dy, full=(ny > 1, nx > 1))
+        a0, a1 = max(rows[0] - 2, 0), min(rows[1] + 2, ny - 1)
+        b0, b1 = max(cols[0] - 2, 0), min(cols[1] + 2, nx - 1)
+        for k, d in enumerate(win):
+            self.derivs[k, a0:a1 + 1, b0:b1 + 1] = d[a0 - r0:a1 - r0 + 1, b0 - c0:b1 - c0 + 1]
 
     def extent(self):
         ny, nx = self.z.shape
