@@ -171,7 +171,7 @@ class PorePressureSection(_Strict):
     nz: int = Field(20, ge=3, le=400, description="FD points through the depth (SPH-FD), >= 3.")
     scheme: Literal["ftcs", "theta", "cn", "auto"] = Field("auto", description="FD time scheme; auto = FTCS within its bound, else theta.")
     theta: float = Field(0.5, ge=0.5, le=1.0, description="theta of the theta scheme (0.5 = Crank-Nicolson).")
-    porosity_source: bool = Field(True, description="Two phases, SPH-FD: keep the third term of eq. 4.53, -E_m/(1-n) dn/dt, with the skeleton's porosity rate from the fluid's flux through it. false drops it: for a drag so stiff that the phases move together (relaxation time far below the time step) the porosity of the skeleton does not change, and the term, E_m/(rho' g h) times the SPH noise of the rate, would only add noise.")
+    porosity_source: bool = Field(True, description="Two phases, SPH-FD: keep the third term of eq. 4.53, -E_m/(1-n) dn/dt, with the skeleton's porosity rate from the fluid's flux through it over the step under the drag's exact decay (the step mean (1 - exp(-dt/tau)) tau/dt of the relative velocity: all of it for a loose drag, tau/dt where the drag locks the phases). false drops the term.")
     initial_profile: Literal["linear", "cosine", "uniform"] = Field("linear", description="Initial excess pore pressure through the depth of the FD columns: linear p_rel rho' g (h - z) (the default: the same p_rel at every depth, a liquefied start is p_rel = 1 through the depth, thesis Figure 5-12a), cosine (the quarter-cosine model's own shape, eq. 4.56; its excess exceeds the overburden above the base for p_rel = 1) or uniform (the basal value below a drained surface). The cosine model always uses its cosine.")
 
 

@@ -1,5 +1,6 @@
-"""What happens to the state after the Runge-Kutta step, in order: walls, interaction drag,
-velocity mixing, pore pressure, smoothing length, leaving the terrain, entrainment.
+"""What happens to the state after the Runge-Kutta step, in order: walls, the skeleton's
+porosity flux (two phases, SPH-FD), interaction drag, velocity mixing, pore pressure,
+smoothing length, leaving the terrain, entrainment.
 
 Each sub-step is ``step(P, rhs0, inc, dt)``: ``P`` already holds the new positions and
 velocities, ``rhs0`` is stage 1 of the step (the state at its start), ``inc`` the
@@ -197,16 +198,45 @@ class CosinePore:
             P.pbar = np.where(rhs0.drained, 0.5, COSINE_MEAN) * P.pb
 
 
+class PorosityFlux:
+    """Two phases, SPH-FD with the porosity term: the skeleton's porosity rate of the step
+    (``twophase.porosity_rate``), taken before the drag acts on the step's velocities, times
+    the mean over the step of the relative velocity's exact decay under the drag
+    (``twophase.step_mean_factor``): the fluid moves through the skeleton by ``w tau (1 -
+    exp(-dt/tau))`` within a step, not ``w dt``. A loose drag keeps the whole rate; a drag whose
+    relaxation time is far below the step (the phases lock) leaves ``tau / dt`` of it, so the
+    interpolation noise of ``w`` is not multiplied by E_m into the pore pressure.
+    ``FdPore.porosity_change`` reads ``rate``."""
+
+    def __init__(self, model, phys, num):
+        self.model, self.phys, self.num = model, phys, num
+        n = model.n
+        self.w = np.zeros((n, 2))
+        self.rate = np.zeros(n)
+        self.factor = np.ones(n)
+
+    def __call__(self, P, rhs0, inc, dt):
+        m, num, phys = self.model, self.num, self.phys
+        nl = m.nl
+        nl.ensure(P.x, P.v, P.hsm, P.active)
+        twophase.porosity_rate(P.x, P.v, P.vol, P.hsm, P.phase, P.active, P.n, rhs0.H_mix, rhs0.por,
+                               num.kernel_id, num.dim, num.kernel_scale, nl.off, nl.nbr, self.w, self.rate)
+        if phys.drag_law >= 0:
+            twophase.step_mean_factor(rhs0.por, P.phase, P.active, phys.drag_law, phys.drag_params, phys.rho_s,
+                                      phys.rho_w, dt, self.factor)
+            self.rate *= self.factor
+
+
 class FdPore:
     """SPH-FD: a 1D finite-difference column of excess pore pressure per node (eq. 4.53),
     its base feeding the basal laws. Two phases: on the solid nodes, over the mixture depth
     (lagged by one step) and with the porosity change of the skeleton by the fluid's flux
     through it (``porosity_change``)."""
 
-    def __init__(self, phys, P, two_phase: bool, model=None, num=None):
+    def __init__(self, phys, P, two_phase: bool, flux: PorosityFlux | None = None):
         self.phys = phys
         self.two = two_phase
-        self.model, self.num = model, num
+        self.flux = flux  # two phases with the porosity term: its rate of the step
         n = P.n
         if P.p is None:
             P.p = np.zeros((n, phys.nz))
@@ -219,8 +249,6 @@ class FdPore:
         self.zeros = np.zeros(n)
         self.fluid = (P.phase != 0) if two_phase else None
         self.H_mix_lag = Lagged()
-        self.w = np.zeros((n, 2))
-        self.rate = np.zeros(n)
 
     def reorder(self, perm):
         self.c_v, self.E_m = self.c_v[perm], self.E_m[perm]
@@ -230,16 +258,11 @@ class FdPore:
 
     def porosity_change(self, P, rhs0, dt):
         """(n at the start of the step, n at its end) at the solid nodes: the porosity moves
-        only by the fluid's flux through the skeleton (``twophase.porosity_rate``)."""
+        only by the fluid's flux through the skeleton (``PorosityFlux``, before the drag)."""
         por0 = np.clip(rhs0.por, 0.0, 0.999)
-        if not self.phys.fd_porosity:
+        if self.flux is None:
             return por0, por0
-        m, num = self.model, self.num
-        nl = m.nl
-        nl.ensure(P.x, P.v, P.hsm, P.active)
-        twophase.porosity_rate(P.x, P.v, P.vol, P.hsm, P.phase, P.active, P.n, rhs0.H_mix, rhs0.por,
-                               num.kernel_id, num.dim, num.kernel_scale, nl.off, nl.nbr, self.w, self.rate)
-        return por0, np.clip(por0 + dt * self.rate, 0.0, 0.999)
+        return por0, np.clip(por0 + dt * self.flux.rate, 0.0, 0.999)
 
     def __call__(self, P, rhs0, inc, dt):
         ph = self.phys
@@ -349,9 +372,13 @@ class EntrainmentStep:
 
 def pipeline(model, P, phys, num, terrain, walls, entrainment=None) -> list:
     """The sub-steps a scene needs, in their order."""
-    steps = []
+    steps: list = []
     if walls.shape[0]:
         steps.append(Walls(walls))
+    flux = None
+    if phys.pore_model == "fd" and model.two_phase and phys.fd_porosity:
+        flux = PorosityFlux(model, phys, num)  # before the drag: the step's relative velocities
+        steps.append(flux)
     if model.two_phase and phys.drag_law >= 0:
         steps.append(Drag(model, phys, num))
     if num.velocity_mixing > 0.0:
@@ -359,7 +386,7 @@ def pipeline(model, P, phys, num, terrain, walls, entrainment=None) -> list:
     if phys.pore_model == "cosine":
         steps.append(CosinePore(phys, P, model.two_phase))
     elif phys.pore_model == "fd":
-        steps.append(FdPore(phys, P, model.two_phase, model, num))
+        steps.append(FdPore(phys, P, model.two_phase, flux))
     if num.smoothing in ("monaghan", "benz"):
         steps.append(Smoothing(num, P))
     steps.append(LeaveDomain(terrain))

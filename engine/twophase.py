@@ -390,3 +390,25 @@ def porosity_rate(x, v, vol, hsm, phase, active, nreal, H_mix, por, kernel_id, d
             _, dw = W_dW(kernel_id, r, hsm_ij, dim)
             s += vol[j] * (w[j, 0] * dx + w[j, 1] * dy) * dw / r
         rate[i] = -(1.0 - por[i]) * s * scale / H_mix[i]
+
+
+@njit(cache=True)
+def step_mean_factor(por, phase, active, law_id, dparams, rho_s, rho_w, dt, out):
+    """At the solid nodes, the mean over a step of the relative velocity under the drag over its
+    value at the start: ``(1 - exp(-z)) / z`` with ``z = dt / tau``, ``1/tau = C(n) (1/((1-n)
+    rho_s) + 1/(n rho_w))`` (the exact decay of ``relax_pair``, uniform fields); 1 without a
+    drag law (``law_id < 0``) and at fluid or inactive nodes. It tends to 1 for a loose drag
+    (tau >> dt) and to tau / dt for a stiff one, where the phases lock within the step."""
+    for i in range(por.shape[0]):
+        out[i] = 1.0
+        if law_id < 0 or phase[i] != 0 or not active[i]:
+            continue
+        n = por[i]
+        if n < 1e-6:
+            n = 1e-6
+        elif n > 1.0 - 1e-6:
+            n = 1.0 - 1e-6
+        C = drag_coeff(law_id, n, dparams)
+        z = C * (1.0 / ((1.0 - n) * rho_s) + 1.0 / (n * rho_w)) * dt
+        if z > 1e-12:
+            out[i] = -math.expm1(-z) / z
