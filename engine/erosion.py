@@ -121,7 +121,7 @@ class Entrainment:
         ter.update_derivatives((int(rows.min()), int(rows.max())), (int(cols.min()), int(cols.max())))
         dvol = dv
         if P.phase is not None and self.por_bed > 0:
-            dvol = _split_two_phase(P, ter, dv, cell, self.por_bed)
+            dvol = _split_two_phase(P, ter, dv, cell, cells, self.por_bed)
         vol_new = P.vol + dvol
         if P.phase is None:
             self.volume_added_phase[0] += float(dvol.sum())
@@ -138,15 +138,16 @@ class Entrainment:
         return self.eroded * self.cos
 
 
-def _split_two_phase(P, ter, dv, cell, por_bed):
+def _split_two_phase(P, ter, dv, cell, cells, por_bed):
     """Two phases: the solid node keeps the grains (1 - por_bed) dv; the pore water por_bed dv of
     each DTM cell goes to the fluid nodes in that cell, in proportion to their volumes, or to
     the nearest fluid node where the cell holds none. Returns the volume added per node.
-    The sums run over the cells eroded this step only (``cells``, sorted flat indices)."""
+    The sums run over the cells eroded this step only (``cells``: their sorted flat indices,
+    those of ``cell >= 0``)."""
     dvol = np.zeros(P.n)
     solid = P.phase == 0
     src = solid & (cell >= 0)
-    cells, at = np.unique(cell[src], return_inverse=True)  # at: each source node's cell in cells
+    at = np.searchsorted(cells, cell[src])  # each eroding node's cell in ``cells``
     water = np.bincount(at, weights=por_bed * dv[src], minlength=cells.shape[0])
     dvol[solid] = (1.0 - por_bed) * dv[solid]
     fluid = (P.phase == 1) & P.active

@@ -25,7 +25,7 @@ def choose_pore_pressure(scn: Scenario, has_permeable: bool) -> tuple[str, str]:
 
 def relaxation_time(scn: Scenario) -> float | None:
     """Drag relaxation time tau = 1 / (C (1/((1-n) rho_s) + 1/(n rho_w))) at the release porosity."""
-    from engine.interaction import drag_coeff
+    from engine.interaction import drag_coeff, relax_rate
     from engine.law_params import DRAG
 
     if scn.model.interaction is None:
@@ -36,8 +36,7 @@ def relaxation_time(scn: Scenario) -> float | None:
     law = DRAG[scn.model.interaction.law]
     p = DRAG.pack(scn.model.interaction, scn.material.rho_s, scn.material.rho_w, scn.material.g)
     C = float(drag_coeff(law.law_id, n, p))
-    rs, rw = scn.material.rho_s, scn.material.rho_w
-    return 1.0 / (C * (1.0 / ((1 - n) * rs) + 1.0 / (n * rw)))
+    return 1.0 / relax_rate((1 - n) * scn.material.rho_s, n * scn.material.rho_w, C)
 
 
 def propagation_time(scn: Scenario, length: float, depth: float) -> float:

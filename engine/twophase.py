@@ -39,7 +39,7 @@ import math
 
 from numba import njit, prange
 
-from engine.interaction import drag_coeff
+from engine.interaction import drag_coeff, relax_rate
 from engine.kernels import W, W_dW, support
 
 
@@ -215,6 +215,16 @@ def pressure2(H, H_mix, por, pbar_mix, phase, gp, rho_s, rho_w, nreal, Pd, cw, c
 
 
 @njit(cache=True, inline="always")
+def _clip_por(n):
+    """A porosity inside the drag laws' open interval (0, 1): clipped to [1e-6, 1 - 1e-6]."""
+    if n < 1e-6:
+        return 1e-6
+    if n > 1.0 - 1e-6:
+        return 1.0 - 1e-6
+    return n
+
+
+@njit(cache=True, inline="always")
 def _kij(i, j, x, area, H_mix, por, hsm, kernel_id, dim, sup, law_id, dparams, scale):
     dx = x[i, 0] - x[j, 0]
     dy = x[i, 1] - x[j, 1]
@@ -222,12 +232,7 @@ def _kij(i, j, x, area, H_mix, por, hsm, kernel_id, dim, sup, law_id, dparams, s
     hsm_ij = 0.5 * (hsm[i] + hsm[j])
     if r2 >= (sup * hsm_ij) ** 2:
         return 0.0
-    por_ij = 0.5 * (por[i] + por[j])
-    if por_ij < 1e-6:
-        por_ij = 1e-6
-    elif por_ij > 1.0 - 1e-6:
-        por_ij = 1.0 - 1e-6
-    C = drag_coeff(law_id, por_ij, dparams)
+    C = drag_coeff(law_id, _clip_por(0.5 * (por[i] + por[j])), dparams)
     return C * 0.5 * (H_mix[i] + H_mix[j]) * area[i] * area[j] * W(kernel_id, math.sqrt(r2), hsm_ij, dim) * scale
 
 
@@ -403,12 +408,7 @@ def step_mean_factor(por, phase, active, law_id, dparams, rho_s, rho_w, dt, out)
         out[i] = 1.0
         if law_id < 0 or phase[i] != 0 or not active[i]:
             continue
-        n = por[i]
-        if n < 1e-6:
-            n = 1e-6
-        elif n > 1.0 - 1e-6:
-            n = 1.0 - 1e-6
-        C = drag_coeff(law_id, n, dparams)
-        z = C * (1.0 / ((1.0 - n) * rho_s) + 1.0 / (n * rho_w)) * dt
+        n = _clip_por(por[i])
+        z = relax_rate((1.0 - n) * rho_s, n * rho_w, drag_coeff(law_id, n, dparams)) * dt
         if z > 1e-12:
             out[i] = -math.expm1(-z) / z

@@ -389,25 +389,16 @@ def test_schedule_fires(api, api_south, files, workers, service_env, tmp_path_fa
 def test_observed_event_scored_over_http(api, files, tmp_path):
     """A job with an observed area (a zipped Shapefile) and a thalweg (GeoJSON) writes scores.json,
     downloadable like any product; the observed cells are counted as a run on the CLI counts them."""
-    import io
-    import zipfile
-
     import shapely
     from pyogrio.raw import write
 
-    sq = shapely.box(R.X0 + 10.0, R.Y0 - 40.0, R.X0 + 60.0, R.Y0 - 10.0)  # 25 x 15 cells of 2 m
-    write(tmp_path / "obs.shp", np.array([shapely.to_wkb(sq)], dtype=object), field_data=[], fields=[],
-          geometry_type="Polygon", crs=R.CRS, driver="ESRI Shapefile")
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as z:
-        for ext in (".shp", ".shx", ".dbf", ".prj"):
-            z.write(tmp_path / f"obs{ext}", f"obs{ext}")
+    observed = _observed_zip(tmp_path)  # 25 x 15 cells of 2 m
     line = shapely.LineString([(R.X0, R.Y0 - 30.0), (R.X0 + 120.0, R.Y0 - 30.0)])
     write(tmp_path / "thalweg.geojson", np.array([shapely.to_wkb(line)], dtype=object), field_data=[], fields=[],
           geometry_type="LineString", crs=R.CRS, driver="GeoJSON")
     parts = {"dtm": ("dtm.tif", files["dtm"].read_bytes(), "image/tiff"),
              "release": ("release.tif", files["release"].read_bytes(), "image/tiff"),
-             "observed": ("observed.zip", buf.getvalue(), "application/zip"),
+             "observed": ("observed.zip", observed, "application/zip"),
              "thalweg": ("thalweg.geojson", (tmp_path / "thalweg.geojson").read_bytes(), "application/geo+json")}
     scn = scenario(observed={"corridor_width": 40.0})
     r = api.post("/v1/jobs", files=parts, data={"scenario": json.dumps(scn)})

@@ -62,7 +62,7 @@ def test_split_matches_the_per_cell_rule():
         cell = np.where((phase == 0) & (rng.random(n_nodes) > 0.3), _cells_of(ter, P.x), -1)
         dv = np.where(cell >= 0, rng.uniform(0.0, 0.2, n_nodes), 0.0)
         dv[rng.random(n_nodes) < 0.1] = 0.0
-        got = _split_two_phase(P, ter, dv, cell, 0.35)
+        got = _split_two_phase(P, ter, dv, cell, np.unique(cell[cell >= 0]), 0.35)
         want = _reference(P, ter, dv, cell, 0.35)
         assert np.allclose(got, want, rtol=1e-12, atol=1e-15), trial
         assert abs(got.sum() - dv.sum()) <= 1e-12 * max(dv.sum(), 1.0)
