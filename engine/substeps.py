@@ -180,6 +180,20 @@ def overburden(rhs0, two_phase: bool) -> np.ndarray:
     return rhs0.gl * hn
 
 
+def undrained_load(p: np.ndarray, dp: np.ndarray) -> np.ndarray:
+    """The excess ``p`` after an undrained change ``dp = rho' dL (1 - zeta)`` of its load
+    (docs/pore-pressure-bounds.md). Loading (``dp > 0``) is eq. 4.53 / 4.63 as the thesis
+    writes it: the fluid takes the whole increment, so ``p_rel`` rises toward 1, never above.
+    Unloading (``dp < 0``) takes the excess down by the same amount while the fluid carries one,
+    but not below zero: once the fluid is back at hydrostatic the rest of the unloading comes
+    off the grain contacts, whose normal stress is then the buoyant weight of the thinner column
+    (``p_rel = 0``); the height term does not put the water into suction (a dilating skeleton
+    does, by the porosity term of eq. 4.53). An excess already below zero (a drained base, the
+    porosity term) is left as it is by an unloading."""
+    new = p + dp
+    return np.where(dp < 0.0, np.where(p > 0.0, np.maximum(new, 0.0), p), new)
+
+
 class OverburdenLoad:
     """Base of the pore models (``CosinePore``, ``FdPore``): the height source of eq. 4.53 (first term) and 4.63, applied at every accepted state.
 
@@ -235,10 +249,10 @@ class OverburdenLoad:
                 P.pb = P.pb * scale
         d = self.load_rho_b * (L - self.load_lag.swap(L)) * self.load_mask * P.active
         if P.p is not None:
-            P.p += d[:, None] * self.load_shape[None, :]
+            P.p = undrained_load(P.p, d[:, None] * self.load_shape[None, :])
             P.pb = P.p[:, 0].copy()
         else:
-            P.pb = P.pb + d
+            P.pb = undrained_load(P.pb, d)
         if self.load_two:
             self.depth_mean(P, rhs0)
 

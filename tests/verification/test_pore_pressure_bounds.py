@@ -1,21 +1,27 @@
-"""Relative pore pressure stays physical (thesis eq. 4.51-4.53, 4.63, 5.3; docs/model.md section 6).
+"""Relative pore pressure stays physical (thesis eq. 4.51-4.53, 4.63, 5.3; docs/pore-pressure-bounds.md).
 
-``p_rel = p_b / (rho' g cos(theta) h)`` with ``h`` the node's current normal depth. The height
-source of eq. 4.53 / 4.63 is the rate of the effective overburden: undrained (no consolidation),
-the fluid takes every change of the load ``L = g cos(theta) h`` (eq. 3.189-3.195; the thesis
-neglects the centrifugal term there), so
+``p_rel = p_b / (rho' g cos(theta) h)`` with ``h`` the node's current normal depth, the basal
+excess over the buoyant weight of the column. ``0 <= p_rel <= 1`` is the fluid carrying between
+none and all of that weight: above 1 the grains would be in tension, below 0 the water in
+suction. The height source of eq. 4.53 / 4.63 is the rate of the effective overburden ``L = g
+cos(theta) h`` (eq. 3.189, the centrifugal term neglected as the thesis does there):
 
-    p_b(t) = p_b(0) + rho' (L(t) - L(0)),   p_rel(t) = 1 - (1 - p_rel(0)) L(0) / L(t)      (*)
+* loading (``L`` grows), undrained: the fluid takes the increment, ``p_b += rho' dL``, so a
+  thickening raises ``p_rel`` toward 1 and never above it (eq. 4.63 as written);
+* unloading: the excess falls by ``rho' |dL|`` while there is one, but not below zero; the rest
+  comes off the grain contacts (``engine.substeps.undrained_load``).
 
-at every node, whatever path its depth took: a thickening raises ``p_rel`` toward 1 and never
-above it. Consolidation only drains it toward zero. Without a permeable zone, entrainment or
-the porosity term (none of them here), a release at ``p_rel <= 1`` therefore keeps ``p_rel <= 1``.
+So with ``L*`` the load the grains carry (``L* = L - p_b / rho'``), undrained,
 
-The same source makes a thinning column lose excess (Terzaghi's unloading): with consolidation at
-``beta = pi^2 c_v / (4 h^2)`` (eq. 4.64), a node whose load falls at the rate ``r = d ln L / dt < 0``
-settles at ``p_rel ~ r / beta`` (d p_rel/dt = (1 - p_rel) r - beta p_rel = 0 for p_rel << 1): a
-thin, fast-draining front that keeps thinning holds a small suction, so ``p_rel >= 0`` is not a
-property of eq. 4.63 and is not asserted; the tests bound how far below zero it goes.
+    L*(t) = min((1 - p_rel(0)) L(0), min_{s <= t} L(s)),    p_rel(t) = 1 - L*(t) / L(t)      (*)
+
+at every node, whatever path its depth took; consolidation only drains ``p_rel`` toward 0 (the
+exact decay ``exp(-beta dt)`` of eq. 4.62-4.64 never crosses it). Without a permeable zone,
+entrainment or the porosity term (none here), a release at ``0 <= p_rel <= 1`` therefore keeps
+``0 <= p_rel <= 1`` at every node and every output. (With eq. 4.63's unloading taken literally
+below zero, Terzaghi's ``p_rel = 1 - (1 - p_rel(0)) L(0) / L(t)``, the Johnsons Landing-like run
+gave p_rel down to -7.9 where a drained node crosses the steep face above the bench, its load
+falling 16-fold within 1.5 s.)
 """
 
 from __future__ import annotations
@@ -34,17 +40,38 @@ from engine.solver import simulate
 SCEN = Path(__file__).resolve().parents[2] / "scenarios"
 
 
+class _Floor:
+    """Every accepted state (``step``, called by the time loop): the running minimum of each
+    node's load ``g cos(theta) h`` in the nodes' original order (the ``min_{s <= t} L(s)`` of
+    (*)), and each output (``__call__``)."""
+
+    def __init__(self):
+        self.snaps: list[dict] = []
+        self.low = None
+
+    def step(self, P, rhs, t):
+        L = rhs.gl * rhs.hn
+        if P.order is not None:
+            L = L[np.argsort(P.order, kind="stable")]
+        self.low = L.copy() if self.low is None else np.minimum(self.low, L)
+
+    def __call__(self, snap):
+        snap["low"] = self.low.copy() if self.low is not None else snap["gl"] * snap["hn"]
+        self.snaps.append(snap)
+
+
 def _snapshots(scn, base=None):
-    """Every output's snapshot (p_rel, normal depth, cos, active) of a run of ``scn``."""
+    """Every output's snapshot (p_rel, normal depth, cos, active, the running minimum of the
+    load) of a run of ``scn``."""
     scene = build_scene(scn, base)
     phys, num, P, choice = prepare(scn, scene)
-    snaps: list[dict] = []
+    rec = _Floor()
     simulate(P, scene.terrain, scene.walls, phys, num, scn.scenario.end_time, scn.scenario.output_interval,
-             on_output=snaps.append)
-    for s in snaps:
+             on_output=rec)
+    for s in rec.snaps:
         s["p_rel"] = s["pb_over_gh"] / phys.rho_b
         s["load"] = s["gl"] * s["hn"]
-    return snaps, choice
+    return rec.snaps, choice
 
 
 def _converging(p_rel, c_v, end=6.0):
@@ -63,40 +90,46 @@ def _converging(p_rel, c_v, end=6.0):
 
 def test_undrained_column_follows_its_load_exactly():
     """c_v = 0, a release at p_rel = 0.5 in the converging flow: at every output and every node
-    deeper than report.front_threshold, p_rel = 1 - (1 - 0.5) L(0) / L(t) (closed form (*) of the
-    module docstring) within 1e-9; and the flow does thicken (some node's load at least doubles),
-    so the closed form is tested off its start."""
+    deeper than report.front_threshold, p_rel = 1 - L*(t) / L(t) with L*(t) = min(0.5 L(0),
+    min_{s <= t} L(s)) (closed form (*) of the module docstring, the running minimum over every
+    accepted state) within 1e-9. Both branches are exercised: the flow thickens (some node's
+    load at least doubles) and the thinning front unloads some node below half its load (where
+    Terzaghi's form would give p_rel < 0: it differs from (*) by up to 0.65 at 0.2 s)."""
     snaps, choice = _snapshots(_converging(0.5, 0.0))
     assert choice["pore_pressure"] == "cosine"
     L0 = snaps[0]["load"]
     thr = 0.01
     checked = 0
     grow = 1.0
+    floored = 0
     for s in snaps:
         m = s["active"] & (s["hn"] > thr)
-        expect = 1.0 - 0.5 * L0[m] / s["load"][m]
+        star = np.minimum(0.5 * L0[m], s["low"][m])
+        expect = 1.0 - star / s["load"][m]
         err = np.abs(s["p_rel"][m] - expect).max()
         assert err < 1e-9, f"t = {s['t']:.2f} s: |p_rel - closed form| = {err:.3g}"
+        assert s["p_rel"][m].min() >= 0.0
         grow = max(grow, float((s["load"][m] / L0[m]).max()))
+        floored += int((s["low"][m] < 0.5 * L0[m]).sum())
         checked += 1
-    assert checked >= 25 and grow >= 2.0, (checked, grow)
+    assert checked >= 25 and grow >= 2.0 and floored > 0, (checked, grow, floored)
 
 
 def test_converging_flow_keeps_p_rel_within_its_start():
     """Liquefied start (p_rel = 1), c_v = 0.05 m2/s (beta = pi^2 c_v / (4 h^2) = 0.12 1/s at the
-    release's 1 m): p_rel <= 1.02 at every output for every node deeper than
+    release's 1 m): 0 <= p_rel <= 1.02 at every output for every node deeper than
     report.front_threshold (0.01 m), while the nodes pile up against the wall (some node's load at
-    least doubles, to 2.8x at 3.6 s) and drain (the depth-weighted mean p_rel at the end below 0.9).
-    Below: p_rel >= -0.5. The thinning tail on the incline (15-20 cm deep) and the pile thinning
-    again as its wave runs back from the wall hold the unloading suction of the module docstring:
-    -0.15 at 3 s, -0.36 at 6 s (measured), not the 0 a drained column without unloading keeps."""
+    least doubles, to 2.8x at 3.6 s), thin again as the wave runs back from the wall, and drain
+    (the depth-weighted mean p_rel at the end below 0.9). (With Terzaghi's unloading below zero
+    the thinning tail on the incline and the pile's rebound held p_rel down to -0.15 at 3 s and
+    -0.36 at 6 s.)"""
     snaps, _ = _snapshots(_converging(1.0, 0.05))
     L0 = snaps[0]["load"]
     grow = 1.0
     for s in snaps:
         m = s["active"] & (s["hn"] > 0.01)
         lo, hi = float(s["p_rel"][m].min()), float(s["p_rel"][m].max())
-        assert -0.5 <= lo and hi <= 1.02, f"t = {s['t']:.2f} s: p_rel in [{lo:.4f}, {hi:.4f}]"
+        assert 0.0 <= lo and hi <= 1.02, f"t = {s['t']:.2f} s: p_rel in [{lo:.4f}, {hi:.4f}]"
         grow = max(grow, float((s["load"][m] / L0[m]).max()))
     assert len(snaps) >= 25 and grow >= 2.0
     last = snaps[-1]
@@ -134,21 +167,23 @@ def test_johnsons_landing_undrained_stays_liquefied():
 
 
 @pytest.mark.slow
-def test_johnsons_landing_p_rel_never_above_the_overburden():
-    """Johnsons Landing-like scene as shipped (quarter cosine, K = 7.8e-5 m/s, k_v = 4e7 Pa; no
-    permeable zone, no entrainment), screening (180 nodes), 100 s: p_rel <= 1.02 at every output
-    for every node deeper than report.front_threshold, and the volume-weighted mean p_rel never
-    above 1.02 (it was 2.33 at 48 s, with a node at 340, before the fix). Below zero (the
-    unloading of the module docstring): 9 % of the node-outputs, down to -7 where a drained node
-    halves its depth within a second; the volume-weighted mean stays above -0.05 (-0.018)."""
+def test_johnsons_landing_p_rel_stays_within_zero_and_one():
+    """Johnsons Landing-like scene as shipped (quarter cosine, K = 7.8e-5 m/s, k_v = 4e7 Pa, so
+    c_v = 0.318 m2/s; no permeable zone, no entrainment, no porosity term), screening (180
+    nodes), 100 s: 0 <= p_rel <= 1.02 at every output for every node deeper than
+    report.front_threshold, and the volume-weighted mean p_rel within [0, 1.02]. Measured: p_rel
+    in [0, 0.973], the mean falls from 1 to 0.18 at 38 s and rises to 0.55 at 50 s where the
+    flow lands on the bench (undrained loading, eq. 4.63), 0.36 at 100 s. (Before: 2.33 at 48 s
+    with a node at 340 while the source was rho' g_n dh; then down to -7.9 at 42 s with
+    Terzaghi's unloading below zero, a drained node crossing the steep face above the bench.)"""
     scn = _johnsons(100.0)
     snaps, _ = _snapshots(scn, SCEN)
     thr = scn.report.front_threshold
     for s in snaps:
         m = s["active"] & (s["hn"] > thr)
-        hi = float(s["p_rel"][m].max())
-        assert hi <= 1.02, f"t = {s['t']:.0f} s: max p_rel {hi:.4f}"
+        lo, hi = float(s["p_rel"][m].min()), float(s["p_rel"][m].max())
+        assert 0.0 <= lo and hi <= 1.02, f"t = {s['t']:.0f} s: p_rel in [{lo:.4f}, {hi:.4f}]"
         a = s["active"]
         mean = float(np.average(s["p_rel"][a], weights=s["hn"][a] / s["cos"][a]))
-        assert -0.05 <= mean <= 1.02, f"t = {s['t']:.0f} s: mean p_rel {mean:.4f}"
+        assert 0.0 <= mean <= 1.02, f"t = {s['t']:.0f} s: mean p_rel {mean:.4f}"
     assert len(snaps) >= 100 and math.isclose(snaps[-1]["t"], 100.0)
