@@ -136,6 +136,64 @@ def test_converging_flow_keeps_p_rel_within_its_start():
     assert float(np.average(last["p_rel"][last["active"]], weights=last["hn"][last["active"]])) < 0.9
 
 
+def _converging_2d(p_rel, c_v, end=6.0):
+    """A 2D converging flow: a 0.5 m layer across a 16 m wide V channel (15 deg down x, a 4 m
+    deep V cut, so 26.6 deg flanks) slides off the flanks into the thalweg and down onto the end
+    wall at x = 30 m (side and end walls): the nodes converge laterally and then pile up."""
+    return load_scenario({
+        "scenario": {"end_time": end, "output_interval": 0.25, "dimension": 2},
+        "terrain": {"kind": "channel", "slope_deg": 15.0, "length": 30.0, "width": 16.0, "channel_width": 16.0,
+                    "channel_depth": 4.0, "cell": 0.25, "end_walls": True, "side_walls": True},
+        "release": {"box": {"x": [2.0, 8.0], "y": [-7.0, 7.0], "thickness": 0.5}, "solid_fraction": 0.6,
+                    "p_rel": p_rel},
+        "model": {"phases": 1, "rheology": {"law": "voellmy", "mu": 0.15, "xi": 500.0},
+                  "pore_pressure": {"model": "cosine", "c_v": c_v}},
+        "numerics": {"fidelity": "screening", "stop_ke_fraction": 0.0},
+    })
+
+
+def test_converging_2d_flow_follows_the_undrained_closed_form():
+    """2D converging flow (336 nodes), c_v = 0, a release at p_rel = 0.5: at every output and
+    every node deeper than report.front_threshold, p_rel = 1 - L*(t) / L(t), L*(t) = min(0.5
+    L(0), min_{s <= t} L(s)) (closed form (*)) within 1e-9, and 0 <= p_rel <= 1. The nodes
+    converge into the thalweg and onto the wall (some node's load grows 4-fold or more: 9.8x
+    measured) and the spreading flanks unload some below half their load (the floor of (*) is
+    reached)."""
+    snaps, choice = _snapshots(_converging_2d(0.5, 0.0))
+    assert choice["pore_pressure"] == "cosine"
+    L0 = snaps[0]["load"]
+    grow, floored = 1.0, 0
+    for s in snaps:
+        m = s["active"] & (s["hn"] > 0.01)
+        expect = 1.0 - np.minimum(0.5 * L0[m], s["low"][m]) / s["load"][m]
+        err = float(np.abs(s["p_rel"][m] - expect).max())
+        assert err < 1e-9, f"t = {s['t']:.2f} s: |p_rel - closed form| = {err:.3g}"
+        assert 0.0 <= s["p_rel"][m].min() and s["p_rel"][m].max() <= 1.0
+        grow = max(grow, float((s["load"][m] / L0[m]).max()))
+        floored += int((s["low"][m] < 0.5 * L0[m]).sum())
+    assert len(snaps) >= 20 and grow >= 4.0 and floored > 0, (len(snaps), grow, floored)
+
+
+def test_converging_2d_flow_keeps_p_rel_within_its_start():
+    """2D converging flow, liquefied start (p_rel = 1), c_v = 0.05 m2/s (beta = 0.49 1/s at the
+    release's 0.5 m): 0 <= p_rel <= 1.02 at every output for every node deeper than
+    report.front_threshold while the loads grow up to 8.9x, and the flow drains (the
+    depth-weighted mean p_rel below 0.8 at the end: 0.60 measured). (With Terzaghi's unloading
+    below zero the same run went down to p_rel = -1.16.)"""
+    snaps, _ = _snapshots(_converging_2d(1.0, 0.05))
+    L0 = snaps[0]["load"]
+    grow = 1.0
+    for s in snaps:
+        m = s["active"] & (s["hn"] > 0.01)
+        lo, hi = float(s["p_rel"][m].min()), float(s["p_rel"][m].max())
+        assert 0.0 <= lo and hi <= 1.02, f"t = {s['t']:.2f} s: p_rel in [{lo:.4f}, {hi:.4f}]"
+        grow = max(grow, float((s["load"][m] / L0[m]).max()))
+    assert len(snaps) >= 20 and grow >= 4.0
+    last = snaps[-1]
+    a = last["active"]
+    assert float(np.average(last["p_rel"][a], weights=last["hn"][a])) < 0.8
+
+
 def _johnsons(end, c_v=None):
     d = read_toml(SCEN / "johnsons_landing_like.toml")
     d["numerics"]["fidelity"] = "screening"  # 180 nodes
