@@ -88,7 +88,8 @@ def prepare(scn: Scenario, scene: Scene):
     phys = Physics(g=mat.g, rho=rho, rho_b=rho_b, rho_w=mat.rho_w, law_id=law.law_id, law_params=params,
                    curvature=scn.model.curvature, pore_model=choice["pore_pressure"], c_v=c_v, E_m=E_m,
                    nz=pp.nz, fd_scheme=scheme, fd_theta=pp.theta, drained=scene.drained,
-                   fd_init=INIT_PROFILES[pp.initial_profile], fd_porosity=pp.porosity_source)
+                   fd_init=INIT_PROFILES[pp.initial_profile], fd_porosity=pp.porosity_source,
+                   unload_to_zero=pp.unloading == "to_zero")
     res = scn.numerics.resolved(dim)
     nm = scn.numerics
     num = Numerics(dim=dim, kernel_id=KERNELS[nm.kernel], integrator=res["integrator"], cfl=res["cfl"],

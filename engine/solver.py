@@ -51,6 +51,7 @@ class Physics:
     fd_theta: float = 0.5
     fd_porosity: bool = True  # two phases: the porosity term of eq. 4.53 in the FD columns
     fd_init: int = 0  # initial profile of the FD columns: 0 linear, 1 cosine, 2 uniform
+    unload_to_zero: bool = True  # an undrained unloading takes the excess down to zero, not below (pore_pressure.unloading)
     drained: np.ndarray | None = None  # permeable-zone raster (ny, nx) of 0/1 on the terrain grid
     # two-phase (phase 0 = solid, 1 = fluid); for one phase only row 0 is used
     law_ids: np.ndarray | None = None  # (2,) basal law id per phase

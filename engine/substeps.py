@@ -180,7 +180,7 @@ def overburden(rhs0, two_phase: bool) -> np.ndarray:
     return rhs0.gl * hn
 
 
-def undrained_load(p: np.ndarray, dp: np.ndarray) -> np.ndarray:
+def undrained_load(p: np.ndarray, dp: np.ndarray, to_zero: bool = True) -> np.ndarray:
     """The excess ``p`` after an undrained change ``dp = rho' dL (1 - zeta)`` of its load
     (docs/pore-pressure-bounds.md). Loading (``dp > 0``) is eq. 4.53 / 4.63 as the thesis
     writes it: the fluid takes the whole increment, so ``p_rel`` rises toward 1, never above.
@@ -189,8 +189,11 @@ def undrained_load(p: np.ndarray, dp: np.ndarray) -> np.ndarray:
     off the grain contacts, whose normal stress is then the buoyant weight of the thinner column
     (``p_rel = 0``); the height term does not put the water into suction (a dilating skeleton
     does, by the porosity term of eq. 4.53). An excess already below zero (a drained base, the
-    porosity term) is left as it is by an unloading."""
+    porosity term) is left as it is by an unloading. ``to_zero = False``
+    (``pore_pressure.unloading = "terzaghi"``): ``p + dp`` both ways, eq. 4.63 taken literally."""
     new = p + dp
+    if not to_zero:
+        return new
     return np.where(dp < 0.0, np.where(p > 0.0, np.maximum(new, 0.0), p), new)
 
 
@@ -227,6 +230,7 @@ class OverburdenLoad:
         self.load_mask = (P.phase == 0).astype(np.float64) if two_phase else np.ones(P.n)
         self.load_lag = Lagged()
         self.load_shape = 1.0 - np.linspace(0.0, 1.0, phys.nz)  # 1 - zeta on an FD column
+        self.load_to_zero = phys.unload_to_zero
 
     def reorder_load(self, perm):
         self.load_mask = self.load_mask[perm]
@@ -249,10 +253,10 @@ class OverburdenLoad:
                 P.pb = P.pb * scale
         d = self.load_rho_b * (L - self.load_lag.swap(L)) * self.load_mask * P.active
         if P.p is not None:
-            P.p = undrained_load(P.p, d[:, None] * self.load_shape[None, :])
+            P.p = undrained_load(P.p, d[:, None] * self.load_shape[None, :], self.load_to_zero)
             P.pb = P.p[:, 0].copy()
         else:
-            P.pb = undrained_load(P.pb, d)
+            P.pb = undrained_load(P.pb, d, self.load_to_zero)
         if self.load_two:
             self.depth_mean(P, rhs0)
 

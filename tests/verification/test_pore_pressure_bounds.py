@@ -74,7 +74,7 @@ def _snapshots(scn, base=None):
     return rec.snaps, choice
 
 
-def _converging(p_rel, c_v, end=6.0):
+def _converging(p_rel, c_v, end=6.0, unloading="to_zero"):
     """A converging flow: a 1 m layer slides down a 30 deg incline onto a 10 m flat closed by a
     wall, where it stops and piles up (the nodes thicken up to several-fold)."""
     return load_scenario({
@@ -83,7 +83,7 @@ def _converging(p_rel, c_v, end=6.0):
                     "transition_radius": 5.0, "cell": 0.1, "end_walls": True},
         "release": {"box": {"x": [2.0, 8.0], "thickness": 1.0}, "solid_fraction": 0.6, "p_rel": p_rel},
         "model": {"phases": 1, "rheology": {"law": "voellmy", "mu": 0.2, "xi": 500.0},
-                  "pore_pressure": {"model": "cosine", "c_v": c_v}},
+                  "pore_pressure": {"model": "cosine", "c_v": c_v, "unloading": unloading}},
         "numerics": {"fidelity": "screening", "stop_ke_fraction": 0.0},
     })
 
@@ -113,6 +113,22 @@ def test_undrained_column_follows_its_load_exactly():
         floored += int((s["low"][m] < 0.5 * L0[m]).sum())
         checked += 1
     assert checked >= 25 and grow >= 2.0 and floored > 0, (checked, grow, floored)
+
+
+def test_terzaghi_unloading_is_eq_4_63_taken_literally():
+    """pore_pressure.unloading = "terzaghi", the same converging flow (c_v = 0, p_rel(0) = 0.5):
+    p_rel = 1 - 0.5 L(0) / L(t) at every output and node deeper than report.front_threshold
+    within 1e-9 (eq. 4.63 both ways, no running minimum), and it goes below zero where the front
+    thins (down to -11.0 measured: the default's floor is what keeps p_rel >= 0)."""
+    snaps, _ = _snapshots(_converging(0.5, 0.0, unloading="terzaghi"))
+    L0 = snaps[0]["load"]
+    lowest = 1.0
+    for s in snaps:
+        m = s["active"] & (s["hn"] > 0.01)
+        err = float(np.abs(s["p_rel"][m] - (1.0 - 0.5 * L0[m] / s["load"][m])).max())
+        assert err < 1e-9, f"t = {s['t']:.2f} s: |p_rel - closed form| = {err:.3g}"
+        lowest = min(lowest, float(s["p_rel"][m].min()))
+    assert len(snaps) >= 25 and lowest < -0.1, lowest
 
 
 def test_converging_flow_keeps_p_rel_within_its_start():
