@@ -9,6 +9,7 @@ Units are SI, angles in degrees. Every field documents symbol, units, default, r
 from __future__ import annotations
 
 import json
+import math
 import re
 import tomllib
 from pathlib import Path
@@ -424,6 +425,24 @@ def material_warnings(scn: Scenario) -> list[str]:
             f"(rho = {rho:.0f} kg/m3), whose basal friction acts on the buoyant weight rho' = rho - rho_w = "
             f"{rho - mat.rho_w:.0f} kg/m3 ({100 * (rho - mat.rho_w) / rho:.0f} % of the total): give "
             "release.solid_fraction (1 for a dry flow) or material.saturated to say which is meant"]
+
+
+def pore_start_warnings(scn: Scenario) -> list[str]:
+    """An FD start that holds more excess above the base than the overburden there (the grains
+    in tension): ``initial_profile = "cosine"`` with ``release.p_rel > 2/pi`` (``p_rel cos(pi
+    zeta / 2) <= 1 - zeta`` at every depth only up to 2/pi, the ratio being pi/2 at the surface),
+    or ``"uniform"`` with ``p_rel > 0``. Such a column's basal p_rel rises above 1 once it thins
+    (docs/pore-pressure-bounds.md)."""
+    pp, r = scn.model.pore_pressure, scn.release
+    fd = pp.model == "fd" or (pp.model == "auto" and scn.zones.permeable is not None)
+    prof = pp.initial_profile
+    limit = {"cosine": 2.0 / math.pi, "uniform": 0.0}.get(prof)
+    if not fd or limit is None or r.p_rel <= limit:
+        return []
+    return [f"model.pore_pressure.initial_profile = {prof!r} with release.p_rel = {r.p_rel:g}: the FD columns "
+            f"start with more excess above the base than the overburden there (the {prof} profile fits under it "
+            f"only for p_rel <= {limit:.3g}), so the basal p_rel rises above 1 once a column thins; "
+            "initial_profile = 'linear' is the same p_rel at every depth"]
 
 
 # every scenario key that names an input file (a path, or a {file = ...} table): the one list

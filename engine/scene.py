@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from engine import gis
-from engine.config import Box, Scenario, VectorSource, material_warnings
+from engine.config import Box, Scenario, VectorSource, material_warnings, pore_start_warnings
 from engine.errors import InputRasterError, ScenarioError
 from engine.terrain import Terrain, generate
 
@@ -116,7 +116,7 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     estimated from the release area, exceeds it is refused before any particle is made."""
     base = Path(base) if base is not None else None
     dim = scn.scenario.dimension
-    warnings: list[str] = material_warnings(scn)
+    warnings: list[str] = material_warnings(scn) + pore_start_warnings(scn)
     # every input file is read through this one reader, once (engine.gis.InputReader)
     reader = gis.InputReader(base, warnings)
     ter = load_terrain(scn, base, reader)
