@@ -202,12 +202,13 @@ class OverburdenLoad:
 
     The effective stress at the normalized depth ``zeta`` of a column is ``rho' g cos(theta) h
     (1 - zeta)`` (eq. 3.189 and 4.51, ``-b3 = g cos(theta)``: the thesis neglects the centrifugal
-    term there, while the basal laws keep it in ``g_n``); undrained (the fluid takes every change
-    of the load, eq. 3.189-3.195) the excess changes by ``rho' d(g cos(theta) h) (1 - zeta)``, the
+    term there, while the basal laws keep it in ``g_n``); undrained (the fluid takes every increase
+    of the load, eq. 3.189-3.195, and sheds a decrease down to zero excess, ``undrained_load``) the
+    excess changes by ``rho' d(g cos(theta) h) (1 - zeta)``, the
     thesis's ``rho' g dh (1 - zeta)`` with the slope's change along the path. The change is taken between two accepted states, from the load of the depth
     the basal laws and ``p_rel`` use (the kernel summation, ``overburden``), not from the
-    continuity rate integrated: so an undrained column keeps its ``p_rel`` exactly, and
-    thickening raises it toward 1, never above. (Before: ``rho' g_n dh`` with the continuity
+    continuity rate integrated: so an undrained column keeps its ``p_rel`` exactly, thickening
+    raises it toward 1, never above, and thinning lowers it toward 0, never below. (Before: ``rho' g_n dh`` with the continuity
     increment and ``p_rel`` over ``g_n h``: the integrated rate and the summation depth drift
     apart, and ``g_n`` swings with the curvature at speed, so ``p_rel`` of an undrained liquefied
     start on the Johnsons Landing-like scene wandered from 1 to -34 and 185.)
