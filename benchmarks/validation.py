@@ -70,9 +70,8 @@ class FlumeRun:
 
 
 class _Probe:
-    """Every time step: the solid nodes' basal p_rel (eq. 5.3, over rho' g cos(theta) times the
-    mixture depth as the engine reports it; before, over the curvature-reduced g_n, which spikes
-    at the slope break), the front of the solid nodes, and a few nodes' paths."""
+    """Every time step: the solid nodes' basal p_rel (eq. 5.3, over the mixture depth as the
+    engine reports it), the front of the solid nodes, and a few nodes' paths."""
 
     def __init__(self, rec, phys, threshold, rack, track):
         self.rec, self.phys, self.thr, self.rack = rec, phys, threshold, rack
@@ -92,7 +91,7 @@ class _Probe:
         ph = self.phys
         solid = P.active & ((P.phase == 0) if P.phase is not None else True)
         hmix = rhs0.H_mix * rhs0.cos
-        gh = rhs0.gl * hmix
+        gh = rhs0.gn * hmix
         ok = solid & (gh > 0) & (hmix > 1e-9)
         p_rel = np.where(ok, P.pb / np.where(ok, gh, 1.0) / ph.rho_b, 0.0)
         if self.p_total0 is None:
