@@ -9,6 +9,7 @@ Units are SI, angles in degrees. Every field documents symbol, units, default, r
 from __future__ import annotations
 
 import json
+import math
 import re
 import tomllib
 from pathlib import Path
@@ -182,6 +183,7 @@ class PorePressureSection(_Strict):
     scheme: Literal["ftcs", "theta", "cn", "auto"] = Field("auto", description="FD time scheme; auto = FTCS within its bound, else theta.")
     theta: float = Field(0.5, ge=0.5, le=1.0, description="theta of the theta scheme (0.5 = Crank-Nicolson).")
     porosity_source: bool = Field(True, description="Two phases, SPH-FD: keep the third term of eq. 4.53, -E_m/(1-n) dn/dt, with the skeleton's porosity rate from the fluid's flux through it over the step under the drag's exact decay (the step mean (1 - exp(-dt/tau)) tau/dt of the relative velocity: all of it for a loose drag, tau/dt where the drag locks the phases). false drops the term.")
+    unloading: Literal["to_zero", "terzaghi"] = Field("to_zero", description="What an undrained decrease of the load (a column that thins, or runs onto a steeper face) does to the excess pore pressure (the height term of eq. 4.53 / 4.63; docs/pore-pressure-bounds.md). to_zero (the default): the excess falls by rho' |dL| while the fluid carries one, but not below zero, the rest comes off the grain contacts, so 0 <= p_rel <= 1 without a permeable zone, entrainment or the porosity term. terzaghi: eq. 4.63 taken literally both ways (elastic unloading): the fluid sheds the whole decrease and a drained column that thins goes into suction, p_rel = 1 - (1 - p_rel0) L0 / L.")
     initial_profile: Literal["linear", "cosine", "uniform"] = Field("linear", description="Initial excess pore pressure through the depth of the FD columns: linear p_rel rho' g (h - z) (the default: the same p_rel at every depth, a liquefied start is p_rel = 1 through the depth, thesis Figure 5-12a), cosine (the quarter-cosine model's own shape, eq. 4.56; its excess exceeds the overburden above the base for p_rel = 1) or uniform (the basal value below a drained surface). The cosine model always uses its cosine.")
 
 
@@ -423,6 +425,24 @@ def material_warnings(scn: Scenario) -> list[str]:
             f"(rho = {rho:.0f} kg/m3), whose basal friction acts on the buoyant weight rho' = rho - rho_w = "
             f"{rho - mat.rho_w:.0f} kg/m3 ({100 * (rho - mat.rho_w) / rho:.0f} % of the total): give "
             "release.solid_fraction (1 for a dry flow) or material.saturated to say which is meant"]
+
+
+def pore_start_warnings(scn: Scenario) -> list[str]:
+    """An FD start that holds more excess above the base than the overburden there (the grains
+    in tension): ``initial_profile = "cosine"`` with ``release.p_rel > 2/pi`` (``p_rel cos(pi
+    zeta / 2) <= 1 - zeta`` at every depth only up to 2/pi, the ratio being pi/2 at the surface),
+    or ``"uniform"`` with ``p_rel > 0``. Such a column's basal p_rel rises above 1 once it thins
+    (docs/pore-pressure-bounds.md)."""
+    pp, r = scn.model.pore_pressure, scn.release
+    fd = pp.model == "fd" or (pp.model == "auto" and scn.zones.permeable is not None)
+    prof = pp.initial_profile
+    limit = {"cosine": 2.0 / math.pi, "uniform": 0.0}.get(prof)
+    if not fd or limit is None or r.p_rel <= limit:
+        return []
+    return [f"model.pore_pressure.initial_profile = {prof!r} with release.p_rel = {r.p_rel:g}: the FD columns "
+            f"start with more excess above the base than the overburden there (the {prof} profile fits under it "
+            f"only for p_rel <= {limit:.3g}), so the basal p_rel rises above 1 once a column thins; "
+            "initial_profile = 'linear' is the same p_rel at every depth"]
 
 
 # every scenario key that names an input file (a path, or a {file = ...} table): the one list

@@ -180,17 +180,35 @@ def overburden(rhs0, two_phase: bool) -> np.ndarray:
     return rhs0.gl * hn
 
 
+def undrained_load(p: np.ndarray, dp: np.ndarray, to_zero: bool = True) -> np.ndarray:
+    """The excess ``p`` after an undrained change ``dp = rho' dL (1 - zeta)`` of its load
+    (docs/pore-pressure-bounds.md). Loading (``dp > 0``) is eq. 4.53 / 4.63 as the thesis
+    writes it: the fluid takes the whole increment, so ``p_rel`` rises toward 1, never above.
+    Unloading (``dp < 0``) takes the excess down by the same amount while the fluid carries one,
+    but not below zero: once the fluid is back at hydrostatic the rest of the unloading comes
+    off the grain contacts, whose normal stress is then the buoyant weight of the thinner column
+    (``p_rel = 0``); the height term does not put the water into suction (a dilating skeleton
+    does, by the porosity term of eq. 4.53). An excess already below zero (a drained base, the
+    porosity term) is left as it is by an unloading. ``to_zero = False``
+    (``pore_pressure.unloading = "terzaghi"``): ``p + dp`` both ways, eq. 4.63 taken literally."""
+    new = p + dp
+    if not to_zero:
+        return new
+    return np.where(dp < 0.0, np.where(p > 0.0, np.maximum(new, 0.0), p), new)
+
+
 class OverburdenLoad:
     """Base of the pore models (``CosinePore``, ``FdPore``): the height source of eq. 4.53 (first term) and 4.63, applied at every accepted state.
 
     The effective stress at the normalized depth ``zeta`` of a column is ``rho' g cos(theta) h
     (1 - zeta)`` (eq. 3.189 and 4.51, ``-b3 = g cos(theta)``: the thesis neglects the centrifugal
-    term there, while the basal laws keep it in ``g_n``); undrained (the fluid takes every change
-    of the load, eq. 3.189-3.195) the excess changes by ``rho' d(g cos(theta) h) (1 - zeta)``, the
+    term there, while the basal laws keep it in ``g_n``); undrained (the fluid takes every increase
+    of the load, eq. 3.189-3.195, and sheds a decrease down to zero excess, ``undrained_load``) the
+    excess changes by ``rho' d(g cos(theta) h) (1 - zeta)``, the
     thesis's ``rho' g dh (1 - zeta)`` with the slope's change along the path. The change is taken between two accepted states, from the load of the depth
     the basal laws and ``p_rel`` use (the kernel summation, ``overburden``), not from the
-    continuity rate integrated: so an undrained column keeps its ``p_rel`` exactly, and
-    thickening raises it toward 1, never above. (Before: ``rho' g_n dh`` with the continuity
+    continuity rate integrated: so an undrained column keeps its ``p_rel`` exactly, thickening
+    raises it toward 1, never above, and thinning lowers it toward 0, never below. (Before: ``rho' g_n dh`` with the continuity
     increment and ``p_rel`` over ``g_n h``: the integrated rate and the summation depth drift
     apart, and ``g_n`` swings with the curvature at speed, so ``p_rel`` of an undrained liquefied
     start on the Johnsons Landing-like scene wandered from 1 to -34 and 185.)
@@ -213,6 +231,7 @@ class OverburdenLoad:
         self.load_mask = (P.phase == 0).astype(np.float64) if two_phase else np.ones(P.n)
         self.load_lag = Lagged()
         self.load_shape = 1.0 - np.linspace(0.0, 1.0, phys.nz)  # 1 - zeta on an FD column
+        self.load_to_zero = phys.unload_to_zero
 
     def reorder_load(self, perm):
         self.load_mask = self.load_mask[perm]
@@ -235,10 +254,10 @@ class OverburdenLoad:
                 P.pb = P.pb * scale
         d = self.load_rho_b * (L - self.load_lag.swap(L)) * self.load_mask * P.active
         if P.p is not None:
-            P.p += d[:, None] * self.load_shape[None, :]
+            P.p = undrained_load(P.p, d[:, None] * self.load_shape[None, :], self.load_to_zero)
             P.pb = P.p[:, 0].copy()
         else:
-            P.pb = P.pb + d
+            P.pb = undrained_load(P.pb, d, self.load_to_zero)
         if self.load_two:
             self.depth_mean(P, rhs0)
 
