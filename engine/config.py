@@ -322,6 +322,7 @@ class ReportSection(_Strict):
     path: str | VectorSource | None = Field(None, description="A line down the path, from its top (a vector file holding one line, in any accepted vector format: Shapefile, GeoPackage, GeoJSON, FlatGeobuf, or one of them zipped; or {file, layer, crs}): summary.json's path gives the runout along it as AIMEC measures it (the peak-depth footprint cells, max_depth > front_threshold, within report.path_buffer of the line projected on it): the runout point's distance along the line from its first vertex, the start (the release's highest cell projected on the line) and end coordinates, the travel length between them and the travel angle from the release's top to the runout point; and profile.csv and profile.png (with report.quicklook) give the peak depth, speed and pressure along it, max and mean across the corridor, over the terrain profile. It is also [observed]'s thalweg where observed.thalweg is not given (corridor 2 x path_buffer). 2D only.")
     path_buffer: float = Field(50.0, gt=0.0, description="Half-width (m) of the corridor about report.path: the cells within this distance of the line (perpendicular to it, or from its ends) are projected on it. 50 m is half AIMEC's usual 100 m domain width.")
     intensity: IntensitySection | None = Field(None, description="Write intensity.tif, the intensity class of every reached cell (0 not reached, 1 low, 2 medium, 3 high) by peak pressure (default, the Swiss avalanche zoning's 3 and 30 kPa) or by peak depth and depth x speed (the Swiss flood recommendations' 0.5 and 2 m, 0.5 and 2 m2/s); the quicklook then maps the classes in place of the pressure. Give {} for the defaults. 2D only.")
+    zones: str | None = Field(None, description="A raster of zone ids (whole numbers, any format GDAL reads, any grid and CRS: resampled to the DTM, nearest; 0 or nodata = outside every zone): summary.json's zones gives, for each zone id (and 'outside' for zone 0), the volume deposited there (the final deposit of deposit_depth.tif as vertical depth h / cos(theta) times the cell's plan area, m3), the release volume there (the released nodes' volume), the peak speed there (max_speed.tif's largest value) and the area reached (cells with max_depth > front_threshold, m2). 2D only.")
     snapshots: bool = Field(True, description="Write snapshots.nc (the gridded depth, speed and pore pressure of every output time, streamed to disk during the run; 1D runs add the node profiles). false: no snapshots.nc, every other product is written; the output cost then does not grow with the number of output times.")
 
 
@@ -373,6 +374,8 @@ class Scenario(_Strict):
                              "= \"none\"")
         if self.report.path is not None and self.scenario.dimension != 2:
             raise ValueError("report.path: a runout along a path needs scenario.dimension = 2")
+        if self.report.zones is not None and self.scenario.dimension != 2:
+            raise ValueError("report.zones: a zones report needs scenario.dimension = 2")
         if self.report.intensity is not None and self.scenario.dimension != 2:
             raise ValueError("report.intensity: an intensity map needs scenario.dimension = 2")
         if self.scenario.output_interval > self.scenario.end_time:
@@ -428,7 +431,8 @@ def material_warnings(scn: Scenario) -> list[str]:
 # every scenario key that names an input file (a path, or a {file = ...} table): the one list
 INPUT_PATH_KEYS = [("terrain", "dtm"), ("release", "raster"), ("release", "polygon"), ("zones", "permeable"),
                    ("zones", "erodible_depth"), ("zones", "walls"), ("zones", "obstacles"), ("observed", "polygon"),
-                   ("observed", "depth"), ("observed", "thalweg"), ("report", "path")]
+                   ("observed", "depth"), ("observed", "thalweg"), ("report", "path"),
+                   ("report", "zones")]
 
 
 def input_paths(scn: Scenario) -> list[tuple[str, str]]:

@@ -392,6 +392,37 @@ def zone_grid(path: Path, value, ter: Terrain, key: str, default_attr: str | Non
     return rasterize(vec, ter, vals)
 
 
+MAX_ZONE_ID = 2**31 - 1
+
+
+def zone_id_grid(path: Path, ter: Terrain, key: str) -> np.ndarray:
+    """A raster of zone ids (``report.zones``) on the DTM grid, south-up, as int64: resampled
+    nearest (an id is a label, never averaged), nodata and cells outside the raster -> 0 (outside
+    every zone). Refused, naming ``key``: a vector file, ids that are not whole numbers >= 0, and
+    a raster with no zone (id > 0) on the DTM's valid cells."""
+    if is_vector(path):
+        raise InputRasterError("a raster of zone ids is needed (whole numbers, 0 or nodata = outside every zone), "
+                               "not a vector file", field=key)
+    g = read_to_grid(path, ter, key, resampling="nearest")
+    frac = np.abs(g - np.round(g))
+    if (frac > 1e-6).any():
+        iy, ix = np.unravel_index(int(np.argmax(frac)), g.shape)
+        raise InputRasterError(f"zone ids must be whole numbers (found {g[iy, ix]:g}): a raster of zone ids, "
+                               "not of depths or fractions", field=key)
+    if (g < 0).any() or (g > MAX_ZONE_ID).any():
+        bad = float(g.min()) if (g < 0).any() else float(g.max())
+        raise InputRasterError(f"zone ids must be in [0, {MAX_ZONE_ID}] (found {bad:g}); 0 or nodata is "
+                               "outside every zone", field=key)
+    ids = np.round(g).astype(np.int64)
+    valid = ids > 0
+    if ter.nodata_mask is not None:
+        valid &= ~ter.nodata_mask
+    if not valid.any():
+        raise InputRasterError("the zones raster does not overlap the DTM (no DTM cell with a zone id > 0)",
+                               field=key)
+    return ids
+
+
 def wall_segments(path: Path, value, ter: Terrain, warnings: list[str]) -> list[tuple]:
     _, layer, _, _, crs = source_of(value)
     vec = read_vector(path, ter, "zones.walls", LINES, layer, crs, key="zones.walls")
@@ -542,6 +573,11 @@ class InputReader:
                                                                    self.warnings))
         p = self.resolve(value)
         return self._once("raster", key, p, lambda: read_to_grid(p, ter, key, resampling="nearest"))
+
+    def zone_ids(self, value: str, ter: Terrain, key: str = "report.zones") -> np.ndarray:
+        """The zone-id raster of ``report.zones`` on the DTM grid (``zone_id_grid``)."""
+        p = self.resolve(value)
+        return self._once("raster", key, p, lambda: zone_id_grid(p, ter, key))
 
     def walls(self, value, ter: Terrain) -> list[tuple]:
         p = self.resolve(source_of(value)[0])

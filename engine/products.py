@@ -80,6 +80,8 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
     if scene.path is not None:
         p = path_measure(scn, scene, rec)[0]
         out["path"] = {"file": str(scn.report.path if isinstance(scn.report.path, str) else scn.report.path.file), **p}
+    if scene.zones is not None:
+        out["zones"] = {"file": str(scn.report.zones), **zones_report(scn, scene, rec)}
     if P.phase is not None:
         out["phases"] = {}
         for name, ph in (("solid", 0), ("fluid", 1)):
@@ -100,6 +102,56 @@ def summary_of(scn: Scenario, scene: Scene, rec: Recorder, res, choice: dict) ->
                 "front": [{"t": r["t"], "x": r[f"{name}_front_distance"]} for r in rec.rows],
             }
     return clean_json(out)
+
+
+def zones_report(scn: Scenario, scene: Scene, rec: Recorder) -> dict:
+    """``summary.json``'s ``zones`` (``report.zones``): for every zone id of the zone raster (on
+    the DTM grid, ``engine.gis.zone_id_grid``) and for ``outside`` (id 0, nodata, and the DTM's
+    own nodata cells), what the run left there:
+
+    * ``deposit_volume_m3``: the final deposit, sum over the zone's cells of the vertical depth
+      H = h / cos(theta) (h the normal depth of ``deposit_depth.tif``, the gridding of
+      ``engine.gridding``) times the plan cell area dx dy; the zones and ``outside`` add up to
+      the raster's volume, which equals the nodes' volume to the gridding's cell quadrature;
+      two phases add ``solid_deposit_volume_m3`` (the solid nodes' depth alone);
+    * ``release_volume_m3``: the volume of the released nodes whose nearest cell is in the zone
+      (the zones and ``outside`` add up to ``volume_initial_m3`` of a run without free water);
+    * ``max_speed_ms``: the largest peak speed of ``max_speed.tif`` over the zone's cells (0
+      where the flow never reached it);
+    * ``area_reached_m2``: the plan area of the zone's cells whose peak depth exceeded
+      ``report.front_threshold`` (the affected area, ``max_depth.tif``);
+    * ``area_m2``: the zone's plan area on the DTM grid."""
+    ter = scene.terrain
+    ids = scene.zones.copy()
+    if ter.nodata_mask is not None:
+        ids[ter.nodata_mask] = 0
+    cell = float(ter.dx * ter.dy)
+    cos = rec.gridder.cos_grid
+    dep = rec.last.get("depth", np.zeros(ter.z.shape))
+    vol_dep = dep / cos * cell
+    solid = rec.last.get("solid_depth")
+    vol_solid = solid / cos * cell if solid is not None else None
+    reached = rec.max_depth > scn.report.front_threshold
+    ix, iy = ter.nearest_cell(scene.x)
+    node_zone = ids[iy, ix]
+
+    def one(m: np.ndarray, nodes: np.ndarray) -> dict:
+        d = {"deposit_volume_m3": float(vol_dep[m].sum()),
+             "release_volume_m3": float(scene.vol[nodes].sum()),
+             "max_speed_ms": float(rec.max_speed[m].max()) if m.any() else 0.0,
+             "area_reached_m2": float(np.count_nonzero(reached & m) * cell),
+             "area_m2": float(np.count_nonzero(m) * cell)}
+        if vol_solid is not None:
+            d["solid_deposit_volume_m3"] = float(vol_solid[m].sum())
+        return d
+
+    by_id = {str(int(k)): one(ids == k, node_zone == k) for k in np.unique(ids) if k > 0}
+    return {"by_id": by_id, "outside": one(ids == 0, node_zone == 0),
+            "deposit_volume_m3": float(vol_dep.sum()),
+            "is": "per zone id of report.zones (and outside: id 0 or nodata): deposit_volume_m3, the final deposit "
+                  "(vertical depth h / cos(theta) x plan cell area); release_volume_m3, the released nodes' volume; "
+                  "max_speed_ms, the peak speed there; area_reached_m2, the cells whose peak depth exceeded "
+                  "front_threshold"}
 
 
 # the peak grids along report.path: name -> (Recorder attribute, unit in profile.csv's columns, label)

@@ -38,6 +38,7 @@ class Scene:
     observed: object | None = None  # engine.scores.Observation of [observed], on the DTM grid
     path: np.ndarray | None = None  # (n, 2) vertices of report.path in the DTM's CRS
     inputs: list = field(default_factory=list)  # (kind, key, file) of each input file read, once each
+    zones: np.ndarray | None = None  # (ny, nx) int64 zone ids of report.zones (0 outside every zone)
 
     @property
     def n(self):
@@ -264,8 +265,9 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
     if scn.observed is not None:
         observed = reader.observed(scn.observed, ter, scn.report.front_threshold,
                                    (line, 2.0 * scn.report.path_buffer) if line is not None else None)
+    zones = reader.zone_ids(scn.report.zones, ter) if scn.report.zones is not None else None
     return Scene(ter, x, h0, H0, vol, s, walls_a, drained, erod, origin, rel_grid, warnings, observed, line,
-                 reader.reads)
+                 reader.reads, zones)
 
 
 # beyond what debris flows and snow avalanches reach: a release this thick or this large is
