@@ -17,7 +17,10 @@ with d_j the local node spacing, measured as the distance to the k-th nearest ac
 k the number of nearest neighbours a node on the straight edge of a regular lattice has
 (1 in 1D, the end of a chain; 3 in 2D, the side of a square lattice: so the edge of a
 sheet is not widened, and in a sheet stretched in one direction the 3rd nearest lies at the
-larger spacing), k_h the smoothing factor (h_sm / spacing of the
+larger spacing), counted among the nodes of the node's own phase (a two-phase run's solid and
+fluid nodes start at the same places: counted together, a node's coincident partner and the
+partners of its nearer neighbours put the 3rd nearest at the smaller spacing of a stretched
+sheet, and the deposit had dry cells enclosed by wet ones), k_h the smoothing factor (h_sm / spacing of the
 numerics, 1.3 by default) and dx the DTM cell: the support then covers the gap to the
 neighbours and is never less than a cell, so a node cannot fall between cell centres and
 vanish from the raster. d_j is searched up to ``ISOLATED * max(h_sm,j, dx)``; a node with
@@ -42,9 +45,11 @@ NEAREST = {1: 1, 2: 3}  # k: the neighbours of a node on a lattice's straight ed
 
 
 @njit(cache=True)
-def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, size, ncx, ncy, out):
+def grid_lengths(x, hsm, active, group, k, factor, floor, start, index, xmin, ymin, size, ncx, ncy, out):
     """out_j = max(hsm_j, factor d_j, floor), d_j the distance to the k-th nearest active
-    node (at most ``ISOLATED * max(hsm_j, floor)``). Cell list of cell ``size``."""
+    node of the same ``group`` (the phase: a solid node's spacing is its solid neighbours', not
+    the fluid nodes that share its place) (at most ``ISOLATED * max(hsm_j, floor)``). Cell list
+    of cell ``size``."""
     n = x.shape[0]
     best = np.empty(k)
     for i in range(n):
@@ -71,7 +76,7 @@ def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, siz
                         c = cy * ncx + cx
                         for kk in range(start[c], start[c + 1]):
                             j = index[kk]
-                            if j == i:
+                            if j == i or group[j] != group[i]:
                                 continue
                             dx = x_i - x[j, 0]
                             dy = y_i - x[j, 1]
@@ -266,8 +271,9 @@ class Gridder:
         ty, tx = np.divmod(k, self._mark.shape[1])
         return self.TILE, ty, tx
 
-    def lengths(self, x, hsm, active) -> np.ndarray:
-        """The gridding length b_j of every node (the module's rule)."""
+    def lengths(self, x, hsm, active, group=None) -> np.ndarray:
+        """The gridding length b_j of every node (the module's rule); ``group``: the phase of each
+        node (bool or int; None: one phase), the spacing d_j measured among its own phase."""
         if self._b.shape[0] != x.shape[0]:
             self._b = np.empty(x.shape[0])
         b = self._b
@@ -279,7 +285,8 @@ class Gridder:
             b[:] = np.maximum(hsm, self.floor)
             return b
         cl = neighbours.build(x, size, active)
-        grid_lengths(x, hsm, active, NEAREST[self.dim], self.factor, self.floor, cl.start, cl.index,
+        grp = np.zeros(x.shape[0], np.int8) if group is None else np.ascontiguousarray(group, dtype=np.int8)
+        grid_lengths(x, hsm, active, grp, NEAREST[self.dim], self.factor, self.floor, cl.start, cl.index,
                      cl.xmin, cl.ymin, cl.size, cl.ncx, cl.ncy, b)
         return b
 
@@ -290,7 +297,7 @@ class Gridder:
         if not act.any():
             b = np.zeros(x.shape[0])
         else:
-            b = self.lengths(x, hsm, act)
+            b = self.lengths(x, hsm, act, pore)
         # a one-phase run without pore pressure: the pore sums equal (Wp = Wa) or are zero (Sp, Sr)
         self._pressures = not (bool(pore.all()) and not pb.any() and not p_rel.any())
         self.n_tiles = scatter(x, vol, b, speed, pb, p_rel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,

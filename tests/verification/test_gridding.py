@@ -103,3 +103,42 @@ def test_peak_rasters_do_not_depend_on_the_output_interval(sheet):
     dA, vA, dB, vB = at_outputs
     assert np.abs(dA - dB).max() > 0.2 * dB.max()
     assert np.abs(vA - vB).max() > 0.2 * vB.max()
+
+
+def _stretched_two_phase_sheet():
+    """Two coincident node sets (solid, ``pore`` set, and fluid: where a two-phase release
+    starts them) on a lattice stretched 4:1 along x (4 m x 1 m: a sheet drawn out down a
+    channel), closed at its two y ends by rows at 1 m along x, on a flat 0.5 m grid."""
+    from engine.terrain import Terrain
+
+    ter = Terrain(np.zeros((60, 80)), 0.0, 0.0, 0.5, 0.5)
+    pts = [(6.0 + 4.0 * i, 6.0 + 1.0 * j) for i in range(9) for j in range(17)]
+    pts += [(xx, yy) for xx in np.arange(6.0, 38.0 + 1e-9, 1.0) for yy in (5.0, 23.0)]
+    one = np.array(pts)
+    n = one.shape[0]
+    return ter, np.vstack([one, one]), np.r_[np.ones(n, bool), np.zeros(n, bool)]
+
+
+def test_two_phase_sheet_has_no_enclosed_dry_cells():
+    """The gridding length's node spacing d_j is counted among a node's own phase
+    (engine/gridding.py): the stretched two-phase sheet of ``_stretched_two_phase_sheet`` grids
+    without a dry cell enclosed by wet ones at 5, 10 and 20 % of its peak depth, as the same sheet
+    as one node set does. Counted over both phases together, a node's coincident partner and its
+    y-neighbours' partners put its 3rd nearest node at the 1 m spacing instead of the 4 m one and
+    232 / 232 / 712 enclosed dry cells were left between the node columns (the 2D open Trondheim
+    flume's two-phase deposit, trondheim_flume_none.toml: 6 enclosed in 5022 wet cells at its
+    2 mm threshold, 0 in 5152 with the rule)."""
+    ter, x, pore = _stretched_two_phase_sheet()
+    n = x.shape[0]
+    vol, hsm, act, zero = np.full(n, 0.5), np.full(n, 0.4), np.ones(n, bool), np.zeros(n)
+    for label, xs, vols, pores in (("two phases", x, vol, pore),
+                                   ("one phase", x[pore], 2.0 * vol[pore], np.ones(n // 2, bool))):
+        g = Gridder(ter, 2, 0, 1.0, 1.3)
+        g.accumulate(xs, vols, hsm[:xs.shape[0]], zero[:xs.shape[0]], zero[:xs.shape[0]], zero[:xs.shape[0]],
+                     act[:xs.shape[0]], pores)
+        depth = g.fields()["depth"]
+        for frac in (0.05, 0.1, 0.2):
+            wet = depth >= frac * depth.max()
+            holes = int((ndimage.binary_fill_holes(wet) & ~wet).sum())
+            assert holes == 0, f"{label}: {holes} enclosed dry cells at {frac:.0%} of the peak depth"
+            assert wet.sum() > 2000
