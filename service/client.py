@@ -26,7 +26,7 @@ from engine.errors import RunoutError
 PART_OF = {("terrain", "dtm"): "dtm", ("release", "raster"): "release", ("release", "polygon"): "release",
            ("zones", "permeable"): "permeable", ("zones", "erodible_depth"): "erodible",
            ("observed", "polygon"): "observed", ("observed", "depth"): "observed",
-           ("observed", "thalweg"): "thalweg"}
+           ("observed", "thalweg"): "thalweg", ("report", "zones"): "zones"}
 NOT_OVER_HTTP = [("zones", "walls"), ("zones", "obstacles")]
 SHAPEFILE_SIDECARS = (".shp", ".shx", ".dbf", ".prj", ".cpg", ".qpj")
 

@@ -49,18 +49,20 @@ def submit_job(
     observed: Annotated[UploadFile | None, File(description="Observed event: deposit or affected-area polygons (a vector file as for release) or a depth GeoTIFF; the job writes scores.json.")] = None,
     thalweg: Annotated[UploadFile | None, File(description="A line down the path (vector file) for the runout along it in scores.json.")] = None,
     path: Annotated[UploadFile | None, File(description="A line down the path (vector file), report.path: the runout along it in summary.json, profile.csv and profile.png.")] = None,
+    zones: Annotated[UploadFile | None, File(description="Zone ids GeoTIFF (whole numbers; 0 or nodata outside every zone), report.zones: deposited and release volume, peak speed and area reached per zone in summary.json.")] = None,
     dtm_prj: Annotated[UploadFile | None, File(description="The .prj of an ESRI ASCII grid uploaded as dtm.")] = None,
     release_prj: Annotated[UploadFile | None, File(description="The .prj of an ESRI ASCII grid uploaded as release.")] = None,
     permeable_prj: Annotated[UploadFile | None, File(description="The .prj of an ESRI ASCII grid uploaded as permeable.")] = None,
     erodible_prj: Annotated[UploadFile | None, File(description="The .prj of an ESRI ASCII grid uploaded as erodible.")] = None,
     observed_prj: Annotated[UploadFile | None, File(description="The .prj of an ESRI ASCII grid uploaded as observed.")] = None,
+    zones_prj: Annotated[UploadFile | None, File(description="The .prj of an ESRI ASCII grid uploaded as zones.")] = None,
     rerun: Annotated[bool, Query(description="Run again even if an identical job finished.")] = False,
 ) -> dict:
     ctx = request.app.state.ctx
     uploads = [Upload(name, f.filename, f.file) for name, f in
                (("dtm", dtm), ("release", release), ("permeable", permeable), ("erodible", erodible),
-                ("observed", observed), ("thalweg", thalweg), ("path", path), ("dtm_prj", dtm_prj), ("release_prj", release_prj),
-                ("permeable_prj", permeable_prj), ("erodible_prj", erodible_prj), ("observed_prj", observed_prj))
+                ("observed", observed), ("thalweg", thalweg), ("path", path), ("zones", zones), ("dtm_prj", dtm_prj), ("release_prj", release_prj),
+                ("permeable_prj", permeable_prj), ("erodible_prj", erodible_prj), ("observed_prj", observed_prj), ("zones_prj", zones_prj))
                if f is not None]
     rec, queued = accept_job(ctx.settings, ctx.store, ctx.dispatcher, office, uploads, scenario, rerun=rerun)
     response.status_code = 202 if queued else 200

@@ -56,12 +56,13 @@ PARTS = {
     "observed": ("observed.tif", ("observed", "depth")),
     "thalweg": ("thalweg.geojson", ("observed", "thalweg")),
     "path": ("path.geojson", ("report", "path")),
+    "zones": ("zones.tif", ("report", "zones")),
 }
 # engine field -> multipart part, for errors about an input file
 FIELD_TO_PART = {"terrain.dtm": "dtm", "release.raster": "release", "release.polygon": "release",
                  "release": "release", "zones.permeable": "permeable", "zones.erodible_depth": "erodible",
                  "observed.polygon": "observed", "observed.depth": "observed", "observed.thalweg": "thalweg",
-                 "report.path": "path"}
+                 "report.path": "path", "report.zones": "zones"}
 
 TIFF_MAGIC = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
 # the keys an ESRI ASCII grid's header starts with (GDAL's AAIGrid driver opens it, by name)
@@ -80,7 +81,7 @@ class Upload:
 # vector uploads: file kind -> suffix the engine reads it by (engine/gis.py)
 VECTOR_KINDS = {"json": "geojson", "zip": "zip", "gpkg": "gpkg", "fgb": "fgb"}
 VECTOR_PARTS = {"release", "permeable", "erodible", "observed", "thalweg", "path"}
-RASTER_PARTS = {"dtm", "release", "permeable", "erodible", "observed"}
+RASTER_PARTS = {"dtm", "release", "permeable", "erodible", "observed", "zones"}
 # an ESRI ASCII grid's .prj as its own part: "<part>_prj"
 PRJ_PARTS = {f"{p}_prj" for p in RASTER_PARTS}
 
