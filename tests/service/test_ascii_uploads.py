@@ -171,3 +171,20 @@ def test_report_path_is_an_upload_never_a_server_file(api):
     r = _post(c, tmp, dtm, toml)
     assert r.status_code == 422 and r.json()["error"]["field"] == "report.path", r.text
     assert "'path'" in r.json()["error"]["message"], r.text
+
+
+def test_report_zones_is_an_upload_never_a_server_file(api):
+    """report.zones (a zone-id raster) is an input key like the others: a path in JSON is
+    refused naming it, in TOML it is matched to the part ``zones``, and without that upload the
+    TOML is refused naming report.zones and the part."""
+    c, tmp = api
+    dtm = {"dtm": ("dem.tif", R.write_dtm(tmp / "dem.tif").read_bytes())}
+    r = _post(c, tmp, dtm, json.dumps({**R.SCENARIO, "report": {"zones": "/etc/hostname"}}))
+    assert r.status_code == 422 and r.json()["error"]["field"] == "report.zones", r.text
+    zones = R.write_release(tmp / "z.tif", thickness=2.0).read_bytes()  # zone 2: a 10 m square, 0 around it
+    toml = TOML.replace("dem.asc", "dem.tif") + '[report]\nzones = "z.tif"\n'
+    r = _post(c, tmp, {**dtm, "zones": ("z.tif", zones)}, toml)
+    assert r.status_code == 202, r.text
+    r = _post(c, tmp, dtm, toml)
+    assert r.status_code == 422 and r.json()["error"]["field"] == "report.zones", r.text
+    assert "'zones'" in r.json()["error"]["message"], r.text
