@@ -1,0 +1,65 @@
+"""The real cases' stand-ins (thesis 5.4, 5.5) where a number can be bounded honestly; the
+rows of docs/validation.md that are not met are reported there (benchmarks/validation.py
+--real-cases), not asserted here.
+
+Johnsons Landing-like (scenarios/johnsons_landing_like.toml, one phase as shipped, screening:
+180 nodes, run to rest): summary.json's zones report adds up (the zones and the outside to the
+deposit raster exactly; the raster to the nodes' volume within the gridding's quadrature) and
+the whole release lies in the upper channel (zone 1); the thesis's channel obstruction at the
+start of the bend (johnsons_landing_like_thesis.toml's wall) keeps deposit in the upper
+channel, where without it none stays (a 32 deg channel under a 30 deg friction angle).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from engine import api
+from engine.config import load_scenario, read_toml
+
+SCEN = Path(__file__).resolve().parent.parent.parent / "scenarios"
+
+
+def _johnsons(tmp_path, name, walls=None):
+    d = read_toml(SCEN / "johnsons_landing_like.toml")
+    d["numerics"]["fidelity"] = "screening"
+    d["report"].update({"quicklook": False, "snapshots": False})
+    if walls is not None:
+        d.setdefault("zones", {})["walls"] = walls
+    return api.run(load_scenario(d), SCEN, tmp_path / name)
+
+
+def test_johnsons_zones_add_up(tmp_path):
+    """Zones 1 / 2 / 3 and outside add up to the deposit raster's volume to 1e-9 (one sum in
+    parts), that volume is the nodes' final volume within 3 % (cell quadrature on 10 m cells,
+    engine/gridding.py), the release volumes add up to volume_initial_m3 to 1e-12 and all of it
+    lies in zone 1 (the release is the head of the upper channel, make_standins.py)."""
+    s = _johnsons(tmp_path, "as_shipped")
+    z = s["zones"]
+    assert set(z["by_id"]) == {"1", "2", "3"}
+    dep = [v["deposit_volume_m3"] for v in z["by_id"].values()] + [z["outside"]["deposit_volume_m3"]]
+    assert math.isclose(sum(dep), z["deposit_volume_m3"], rel_tol=1e-9)
+    assert abs(z["deposit_volume_m3"] / s["volume_final_m3"] - 1.0) < 0.03
+    rel = [v["release_volume_m3"] for v in z["by_id"].values()] + [z["outside"]["release_volume_m3"]]
+    assert math.isclose(sum(rel), s["volume_initial_m3"], rel_tol=1e-12)
+    assert math.isclose(z["by_id"]["1"]["release_volume_m3"], s["volume_initial_m3"], rel_tol=1e-12)
+    for v in z["by_id"].values():
+        assert 0.0 <= v["area_reached_m2"] <= v["area_m2"] and v["max_speed_ms"] <= s["max_speed_ms"] + 1e-9
+
+
+@pytest.mark.slow
+def test_johnsons_obstruction_keeps_deposit_in_the_upper_channel(tmp_path):
+    """Without the obstruction the upper channel (zone 1) keeps less than 1 % of the release;
+    with the wall of johnsons_landing_like_thesis.toml (the thesis's "channel obstruction at the
+    beginning of the sharp bend", Figure 5-23) more than 5 % stays there (the thesis's own run
+    keeps 148,500 of ~320,000 m3, 46 %, there; this one-phase stand-in keeps far less: reported
+    in docs/validation.md, not bounded here)."""
+    wall = read_toml(SCEN / "johnsons_landing_like_thesis.toml")["zones"]["walls"]
+    free = _johnsons(tmp_path, "free")
+    held = _johnsons(tmp_path, "wall", wall)
+    v0 = free["volume_initial_m3"]
+    assert free["zones"]["by_id"]["1"]["deposit_volume_m3"] < 0.01 * v0
+    assert held["zones"]["by_id"]["1"]["deposit_volume_m3"] > 0.05 * v0
