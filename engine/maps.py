@@ -43,7 +43,8 @@ def nice_levels(vmax: float, start: float = 0.0, fixed: tuple[float, ...] = ()) 
         if not free:
             break
         inner.remove(free[0])
-    top = next(v for v in series if v >= vmax)
+    # past the series' top (a run whose peak pressure exceeds 5e4 kPa): the next power of ten
+    top = next((v for v in series if v >= vmax), 10.0 ** math.ceil(math.log10(vmax)))
     return [start, *inner, top]
 
 

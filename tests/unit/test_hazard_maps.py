@@ -179,3 +179,14 @@ def test_probability_map_of_an_ensemble(tmp_path):
     panels = [(f"p{i}", np.full((5, 5), 0.5)) for i in range(3)]
     fig = probability_figure(panels, (0, 5, 0, 5), None, "t")
     assert [a.get_title() for a in fig.axes if a.get_visible() and a.get_title()] == ["p0", "p1", "p2"]
+
+
+def test_nice_levels_past_the_series_top():
+    """A peak above the 1-2-5 series' top (5e4: a run with a node at ~1000 m/s has 3.7e6 kPa)
+    gets the next power of ten as its top edge instead of failing the quicklook (StopIteration
+    ended such a run after its simulation, with no product written)."""
+    from engine.maps import nice_levels
+
+    lv = nice_levels(3.7e6, fixed=(3.0, 30.0))
+    assert lv[0] == 0.0 and lv[-1] == 1.0e7 and lv == sorted(lv)
+    assert nice_levels(40.0, fixed=(3.0, 30.0))[-1] == 50.0  # inside the series: as before
