@@ -63,3 +63,21 @@ def test_johnsons_obstruction_keeps_deposit_in_the_upper_channel(tmp_path):
     v0 = free["volume_initial_m3"]
     assert free["zones"]["by_id"]["1"]["deposit_volume_m3"] < 0.01 * v0
     assert held["zones"]["by_id"]["1"]["deposit_volume_m3"] > 0.05 * v0
+
+
+@pytest.mark.slow
+def test_yu_tung_front_from_4_to_13_s():
+    """Yu Tung Road-like as shipped (Perzyna solid, quarter cosine, Hungr E_s = 0.001: thesis
+    5.4), screening (140 nodes), to 14 s: the front (largest x of the cells deeper than
+    front_threshold; the stand-in's channel runs along +x) advances from 4 to 13 s at a mean
+    speed within 15 % of the 27.8 m/s of the thesis's own positions (100 m at 4 s, 350 m at 13 s,
+    5.4.3). Measured 25.3 m/s (25.1 at standard, 560 nodes). The thesis's quoted front speeds
+    (12 and 17 m/s at those times) are not consistent with its positions; the engine's 18 / 28 /
+    17 m/s at 4 / 13 / 23 s are reported in docs/validation.md, not asserted."""
+    d = read_toml(SCEN / "yu_tung_road_like.toml")
+    d["numerics"]["fidelity"] = "screening"
+    d["scenario"]["end_time"] = 14.0
+    scene, rec, res, _ = api.simulate_scenario(load_scenario(d), SCEN)
+    x = {round(r["t"], 6): r["front_x"] for r in rec.rows}
+    v = (x[13.0] - x[4.0]) / 9.0
+    assert abs(v / ((350.0 - 100.0) / 9.0) - 1.0) < 0.15, v
