@@ -23,9 +23,9 @@ from engine.config import load_scenario, read_toml
 SCEN = Path(__file__).resolve().parent.parent.parent / "scenarios"
 
 
-def _johnsons(tmp_path, name, walls=None):
+def _johnsons(tmp_path, name, walls=None, fidelity="screening"):
     d = read_toml(SCEN / "johnsons_landing_like.toml")
-    d["numerics"]["fidelity"] = "screening"
+    d["numerics"]["fidelity"] = fidelity
     d["report"].update({"quicklook": False, "snapshots": False})
     if walls is not None:
         d.setdefault("zones", {})["walls"] = walls
@@ -52,17 +52,21 @@ def test_johnsons_zones_add_up(tmp_path):
 
 @pytest.mark.slow
 def test_johnsons_obstruction_keeps_deposit_in_the_upper_channel(tmp_path):
-    """Without the obstruction the upper channel (zone 1) keeps less than 1 % of the release;
-    with the wall of johnsons_landing_like_thesis.toml (the thesis's "channel obstruction at the
-    beginning of the sharp bend", Figure 5-23) more than 5 % stays there (the thesis's own run
-    keeps 148,500 of ~320,000 m3, 46 %, there; this one-phase stand-in keeps far less: reported
-    in docs/validation.md, not bounded here)."""
+    """One phase as shipped, at its standard fidelity (720 nodes, 5 m): without the obstruction
+    the upper channel (zone 1) keeps less than 1 % of the release (measured 0); with the wall of
+    johnsons_landing_like_thesis.toml (the thesis's "channel obstruction at the beginning of the
+    sharp bend", Figure 5-23) more than 10 % stays there (measured 64,746 of 317,910 m3, 20 %;
+    the thesis's own run keeps 148,500 of ~320,000 m3, 46 %: reported in docs/validation.md, not
+    bounded here), and no node is thrown off (the peak speed stays below 100 m/s, measured 72;
+    at screening, 180 nodes at 14 m, the wall throws nodes to ~300 m/s and 23,000 m3 off the
+    DTM, which is why this runs at standard)."""
     wall = read_toml(SCEN / "johnsons_landing_like_thesis.toml")["zones"]["walls"]
-    free = _johnsons(tmp_path, "free")
-    held = _johnsons(tmp_path, "wall", wall)
+    free = _johnsons(tmp_path, "free", fidelity="standard")
+    held = _johnsons(tmp_path, "wall", wall, fidelity="standard")
     v0 = free["volume_initial_m3"]
     assert free["zones"]["by_id"]["1"]["deposit_volume_m3"] < 0.01 * v0
-    assert held["zones"]["by_id"]["1"]["deposit_volume_m3"] > 0.05 * v0
+    assert held["zones"]["by_id"]["1"]["deposit_volume_m3"] > 0.10 * v0
+    assert held["max_speed_ms"] < 100.0 and held["volume_left_domain_m3"] < 0.01 * v0
 
 
 @pytest.mark.slow
