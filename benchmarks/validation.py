@@ -360,6 +360,9 @@ REAL_RUNS = [
     ("johnsons", "johnsons_landing_like_thesis.toml", {}),
     ("johnsons, no obstruction", "johnsons_landing_like_thesis.toml", {"zones.walls": []}),
     ("johnsons, one phase (shipped file)", "johnsons_landing_like.toml", {}),
+    # the obstruction's width is not in the thesis: the wall twice as long, 40 m up either bank
+    ("johnsons, wall 160 m", "johnsons_landing_like_thesis.toml",
+     {"zones.walls": [{"from": [506000.0, 5559670.0], "to": [506000.0, 5559830.0]}]}),
     ("yu_tung", "yu_tung_road_like.toml", {}),
     ("yu_tung, phi_B 45 deg", "yu_tung_road_like.toml", {"model.rheology.phi_deg": 45.0}),
 ]
@@ -401,7 +404,8 @@ def yt_mean_front_speed(run: dict, t0: float = 4.0, t1: float = 13.0) -> float:
 def real_rows(runs: dict) -> list[tuple]:
     rows = []
     jl = runs.get("johnsons")
-    others = [(lab, runs[lab]) for lab in ("johnsons, no obstruction", "johnsons, one phase (shipped file)") if lab in runs]
+    others = [(lab, runs[lab]) for lab in ("johnsons, wall 160 m", "johnsons, no obstruction",
+                                           "johnsons, one phase (shipped file)") if lab in runs]
     if jl is not None:
         case = f"Johnsons Landing-like, thesis file ({jl['n_nodes']} nodes)"
         z = jl["zones"]["by_id"]
@@ -488,7 +492,8 @@ REAL_NOTES_FILE = ROOT / "docs" / "validation-real-cases-reading.md"
 
 
 JL_LABEL = {"johnsons": "thesis file (two phases, wall)", "johnsons, no obstruction": "thesis file without the wall",
-            "johnsons, one phase (shipped file)": "one phase, no wall (johnsons_landing_like.toml)"}
+            "johnsons, one phase (shipped file)": "one phase, no wall (johnsons_landing_like.toml)",
+            "johnsons, wall 160 m": "thesis file, wall 160 m (sensitivity)"}
 
 
 def _real_figures(runs: dict) -> None:
@@ -514,13 +519,13 @@ def _real_figures(runs: dict) -> None:
     a1.set_title("Johnsons Landing-like: speeds")
     names = [JL_ZONES[k][0] for k in JL_ZONES]
     xk = np.arange(len(names))
-    a2.bar(xk - 0.35, [JL_ZONES[k][1] for k in JL_ZONES], 0.15, label="thesis's simulation (5.5.3)", color="g")
-    a2.bar(xk - 0.2, [JL_ZONES[k][2] for k in JL_ZONES], 0.15, label="Nicol et al. estimate (5.5.2)", color="m")
-    for off, label, c in ((0.1, "johnsons, one phase (shipped file)", "0.8"), (0.25, "johnsons, no obstruction", "0.5"),
-                          (0.4, "johnsons", "k")):
+    a2.bar(xk - 0.24, [JL_ZONES[k][1] for k in JL_ZONES], 0.12, label="thesis's simulation (5.5.3)", color="g")
+    a2.bar(xk - 0.12, [JL_ZONES[k][2] for k in JL_ZONES], 0.12, label="Nicol et al. estimate (5.5.2)", color="m")
+    for off, label, c in ((0.0, "johnsons, one phase (shipped file)", "0.8"), (0.12, "johnsons, no obstruction", "0.5"),
+                          (0.24, "johnsons", "k"), (0.36, "johnsons, wall 160 m", "c")):
         r = runs.get(label)
         if r is not None:
-            a2.bar(xk + off, [r["zones"]["by_id"].get(k, {}).get("deposit_volume_m3", 0.0) for k in JL_ZONES], 0.15,
+            a2.bar(xk + off, [r["zones"]["by_id"].get(k, {}).get("deposit_volume_m3", 0.0) for k in JL_ZONES], 0.12,
                    label=f"engine: {JL_LABEL.get(label, label)}", color=c)
     a2.set_xticks(xk, names)
     a2.set_ylabel("deposit (m3)")
