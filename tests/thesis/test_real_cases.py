@@ -3,7 +3,7 @@ rows of docs/validation.md that are not met are reported there (benchmarks/valid
 --real-cases), not asserted here.
 
 Johnsons Landing-like (scenarios/johnsons_landing_like.toml, one phase as shipped, screening:
-180 nodes, run to rest): summary.json's zones report adds up (the zones and the outside to the
+180 nodes, to 40 s, when the flow lies in all three zones): summary.json's zones report adds up (the zones and the outside to the
 deposit raster exactly; the raster to the nodes' volume within the gridding's quadrature) and
 the whole release lies in the upper channel (zone 1); the thesis's channel obstruction at the
 start of the bend (johnsons_landing_like_thesis.toml's wall) keeps deposit in the upper
@@ -23,9 +23,11 @@ from engine.config import load_scenario, read_toml
 SCEN = Path(__file__).resolve().parent.parent.parent / "scenarios"
 
 
-def _johnsons(tmp_path, name, walls=None, fidelity="screening"):
+def _johnsons(tmp_path, name, walls=None, fidelity="screening", end_time=None):
     d = read_toml(SCEN / "johnsons_landing_like.toml")
     d["numerics"]["fidelity"] = fidelity
+    if end_time is not None:
+        d["scenario"]["end_time"] = end_time
     d["report"].update({"quicklook": False, "snapshots": False})
     if walls is not None:
         d.setdefault("zones", {})["walls"] = walls
@@ -37,9 +39,10 @@ def test_johnsons_zones_add_up(tmp_path):
     parts), that volume is the nodes' final volume within 3 % (cell quadrature on 10 m cells,
     engine/gridding.py), the release volumes add up to volume_initial_m3 to 1e-12 and all of it
     lies in zone 1 (the release is the head of the upper channel, make_standins.py)."""
-    s = _johnsons(tmp_path, "as_shipped")
+    s = _johnsons(tmp_path, "as_shipped", end_time=40.0)
     z = s["zones"]
     assert set(z["by_id"]) == {"1", "2", "3"}
+    assert all(v["deposit_volume_m3"] > 0.05 * s["volume_initial_m3"] for v in z["by_id"].values())
     dep = [v["deposit_volume_m3"] for v in z["by_id"].values()] + [z["outside"]["deposit_volume_m3"]]
     assert math.isclose(sum(dep), z["deposit_volume_m3"], rel_tol=1e-9)
     assert abs(z["deposit_volume_m3"] / s["volume_final_m3"] - 1.0) < 0.03
