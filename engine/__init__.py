@@ -6,6 +6,9 @@ set it, else ``${XDG_CACHE_HOME:-~/.cache}/runout/numba/<key>``, the key a diges
 engine's sources (``source_key``: a new version never loads an older one's kernels); a folder that cannot be written
 falls back to a temporary one, with a warning. The package folder is never written to, so an
 installed (read-only, or shared) copy of the engine keeps its compiled kernels per user.
+
+``start_numba()`` sets up Numba's CPU target (its typing and lowering registries) before the
+first kernel of a run is loaded, without scipy.linalg (see its docstring).
 """
 
 from __future__ import annotations
@@ -67,3 +70,31 @@ def _set_numba_cache_dir() -> None:
 
 
 _set_numba_cache_dir()
+
+_BLAS = "scipy.linalg.cython_blas"
+
+
+def start_numba() -> None:
+    """Set up Numba's CPU target once, without importing scipy.linalg: the first kernel a
+    process loads (compiled or from the cache) makes Numba import its NumPy implementations,
+    and one of them (``numba.np.arraymath``) imports ``scipy.linalg.cython_blas`` only to learn
+    whether a BLAS exists for the inner product of ``np.convolve`` / ``np.correlate``. That
+    import (scipy.linalg, and NumPy's f2py and testing packages that scipy's array API layer
+    pulls in) was about 0.23 s of CPU of a 1 s process. It is hidden while the registries
+    load, so they take the plain loop for those two functions, which no engine kernel calls
+    (asserted by tests/unit/test_import_boundaries.py); the linear algebra itself (``np.dot``,
+    ``np.linalg``) imports scipy.linalg when a kernel using it is compiled, as before. Called
+    by ``engine.scene.build_scene`` (the first step of every run and inspection); idempotent,
+    and a no-op once Numba has loaded its NumPy implementations another way."""
+    if "numba.np.arraymath" in sys.modules:
+        return
+    hide = _BLAS not in sys.modules
+    if hide:
+        sys.modules[_BLAS] = None  # ``import scipy.linalg.cython_blas`` raises ImportError
+    try:
+        from numba.core.registry import cpu_target
+
+        cpu_target.target_context.refresh()
+    finally:
+        if hide and sys.modules.get(_BLAS, 0) is None:
+            del sys.modules[_BLAS]

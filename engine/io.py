@@ -10,7 +10,6 @@ on the DTM's CRS and grid with a nodata value.
 
 from __future__ import annotations
 
-import math
 import warnings
 from pathlib import Path
 
@@ -444,48 +443,6 @@ def write_netcdf(path: Path, ter: Terrain, frames: list[dict], dim: int, profile
         w.start(ter, dim)
         for i, fr in enumerate(frames):
             w.frame(fr["t"], {k: v for k, v in fr.items() if k != "t"}, profiles[i] if profiles else None)
-
-
-def write_quicklook(path: Path, ter: Terrain, deposit: np.ndarray, front_t, front_x, title: str,
-                    extra_fronts: dict | None = None) -> None:
-    # the object API with the Agg canvas: no pyplot (its import costs ~0.5 s a process)
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    x0, x1, y0, y1 = ter.extent()
-    fig = Figure(figsize=(11, 4.2))
-    FigureCanvasAgg(fig)
-    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.6, 1]})
-    if ter.z.shape[0] > 1:
-        zx = np.gradient(ter.z, ter.dx, axis=1)
-        zy = np.gradient(ter.z, ter.dy, axis=0)
-        az, alt = math.radians(315), math.radians(45)
-        slope = np.arctan(np.hypot(zx, zy))
-        aspect = np.arctan2(-zx, zy)
-        shade = np.sin(alt) * np.cos(slope) + np.cos(alt) * np.sin(slope) * np.cos(az - aspect)
-        ax1.imshow(shade, origin="lower", extent=(x0, x1, y0, y1), cmap="gray", vmin=0, vmax=1)
-        dep = np.where(deposit > 0.005, deposit, np.nan)
-        im = ax1.imshow(dep, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", alpha=0.85)
-        fig.colorbar(im, ax=ax1, label="deposit depth (m)", shrink=0.8)
-        ax1.set_xlabel("x (m)")
-        ax1.set_ylabel("y (m)")
-    else:
-        xs, _ = ter.cell_centres()
-        ax1.fill_between(xs, ter.z[0], ter.z[0] + deposit[0], color="tab:brown", label="deposit")
-        ax1.plot(xs, ter.z[0], "k-", lw=1, label="terrain")
-        ax1.set_xlabel("x (m)")
-        ax1.set_ylabel("elevation (m)")
-        ax1.legend()
-    ax1.set_title(title)
-    ax2.plot(front_t, front_x, "-", label="front")
-    for k, (tt, xx) in (extra_fronts or {}).items():
-        ax2.plot(tt, xx, "--", label=k)
-    ax2.set_xlabel("t (s)")
-    ax2.set_ylabel("front position (m)")
-    ax2.grid(alpha=0.3)
-    ax2.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
 
 
 def write_profile_png(path: Path, prof: dict, summ: dict, labels: dict, title: str) -> None:

@@ -3,8 +3,10 @@ a north arrow and a legend with units, nodata masked (``quicklook.png`` of a run
 ``probability.png`` of an ensemble).
 
 Arrays here are north-up (row 0 = largest y, as the files), with an extent
-``(x0, x1, y0, y1)`` of the cells' outer edges. The object API with the Agg canvas, no pyplot
-(its import costs ~0.5 s a process).
+``(x0, x1, y0, y1)`` of the cells' outer edges. ``quicklook.png`` is drawn through Pillow
+(``engine.render``): the plotting library's import and first figure were 0.8 s of CPU of a
+tiny run's 1.8 s. ``probability.png`` (an ensemble's, made once per ensemble) keeps the
+plotting library's object API with the Agg canvas, no pyplot.
 """
 
 from __future__ import annotations
@@ -180,10 +182,136 @@ def _front_panel(ax, front, extra) -> None:
     ax.set_title("front against time", fontsize=10)
 
 
+DPI = 110  # pixels per inch of the figures (quicklook.png and probability.png)
+
+
+def _window(extent, shape, view):
+    """The rows and columns (slices) of a north-up grid of ``extent`` that cover ``view``, and
+    the extent of that window."""
+    x0, x1, y0, y1 = extent
+    ny, nx = shape
+    dx, dy = (x1 - x0) / nx, (y1 - y0) / ny
+    c0 = max(0, int(math.floor((view[0] - x0) / dx)))
+    c1 = min(nx, int(math.ceil((view[1] - x0) / dx)))
+    r0 = max(0, int(math.floor((y1 - view[3]) / dy)))
+    r1 = min(ny, int(math.ceil((y1 - view[2]) / dy)))
+    return (slice(r0, max(r1, r0 + 1)), slice(c0, max(c1, c0 + 1))), \
+        (x0 + c0 * dx, x0 + max(c1, c0 + 1) * dx, y1 - max(r1, r0 + 1) * dy, y1 - r0 * dy)
+
+
+def class_index(grid: np.ndarray, levels: list[float]) -> np.ndarray:
+    """The class of each value between ``levels`` (below the first: the first class, at or above
+    the last edge: the last class), as a classed colour map draws it; -1 where NaN."""
+    n = len(levels) - 1
+    k = np.clip(np.searchsorted(np.asarray(levels, float), np.nan_to_num(grid, nan=-np.inf), side="right") - 1, 0, n - 1)
+    return np.where(np.isfinite(grid), k, -1)
+
+
+def _ql_map(cv, cell, extent, shade, grid, *, title, label, view, wide, levels=None, cmap="viridis",
+            classes=None, outline=None, outline_label="release"):
+    """One map of the quicklook in the figure cell ``cell`` (left, top, right, bottom pixels):
+    ``grid`` (north-up, NaN = not drawn) classed by ``levels`` with a colour bar named ``label``
+    (its units), or by ``classes`` (value -> (name, RGBA)) with a legend, over the hillshade
+    (NaN white), ``outline`` as a black line, cropped to ``view``; scale bar and north arrow."""
+    from engine import render
+
+    l, t, r, b = cell
+    legend_items = None
+    if classes is not None:
+        keys = sorted(k for k in classes if k > 0)
+        legend_items = [(classes[k][0], classes[k][1]) for k in keys]
+        lw = max(render.text_size(s, 11)[0] for s, _ in legend_items) + 60
+    right = 20 if wide else (lw + 20 if classes is not None else 110)
+    bottom = 50 + (70 if wide else 0) + (len(legend_items or []) * 19 if wide and classes is not None else 0)
+    aw, ah = (r - l) - 90 - right, (b - t) - 34 - bottom
+    vw, vh = view[1] - view[0], view[3] - view[2]
+    k = min(aw / vw, ah / vh)
+    mw, mh = max(int(vw * k), 10), max(int(vh * k), 10)
+    ml = l + 90 + (aw - mw) // 2
+    mt = t + 34 + (ah - mh) // 2
+    ax = render.Axes(cv, (ml, mt, ml + mw, mt + mh), (view[0], view[1]), (view[2], view[3]))
+    (rows, cols), wext = _window(extent, shade.shape if shade is not None else grid.shape, view)
+    base = np.full((*(shade if shade is not None else grid)[rows, cols].shape, 3), 255.0)
+    if shade is not None:
+        s = shade[rows, cols]
+        base = np.where(np.isfinite(s)[..., None], (255.0 * (0.25 + 0.75 * np.nan_to_num(s)))[..., None], 255.0)
+        base = np.repeat(base, 3, axis=2) if base.shape[2] == 1 else base
+    rgb = base
+    if grid is not None:
+        g = grid[rows, cols]
+        if classes is not None:
+            lut = np.array([classes[k][1][:3] for k in keys], float)
+            idx = np.searchsorted(np.array(keys), np.nan_to_num(g, nan=-1.0))
+            draw = np.isfinite(g) & (g > 0) & np.isin(g, keys)
+            col, alpha = lut[np.clip(idx, 0, len(keys) - 1)], 0.85
+        else:
+            lut = render.colours(cmap, len(levels) - 1)
+            cls = class_index(g, levels)
+            draw, col, alpha = cls >= 0, lut[np.clip(cls, 0, None)], 0.9
+        rgb = np.where(draw[..., None], alpha * col + (1 - alpha) * base, base)
+    ax.raster(np.clip(np.round(rgb), 0, 255).astype(np.uint8), wext)
+    if outline is not None and outline.any():
+        ax.outline(outline[rows, cols], wext)
+        title = f"{title} (black line: {outline_label})"
+    render.scale_bar(ax)
+    render.north_arrow(ax)
+    ax.frame(title, "easting (m)", "northing (m)")
+    if grid is not None and classes is not None:
+        ax.legend = [s for s, _ in legend_items]
+        where = (ml, mt + mh + 56) if wide else (ml + mw + 14, mt + (mh - (len(keys) + 1) * 19 - 10) // 2)
+        render.class_legend(cv, where, legend_items, label)
+        ax.colorbar_label = label
+    elif grid is not None:
+        lut = render.colours(cmap, len(levels) - 1)
+        if wide:
+            bw = 0.85 * mw
+            box = (ml + (mw - bw) / 2, mt + mh + 56, ml + (mw + bw) / 2, mt + mh + 70)
+        else:
+            bh = 0.85 * mh
+            box = (ml + mw + 14, mt + (mh - bh) / 2, ml + mw + 30, mt + (mh + bh) / 2)
+        render.colorbar(cv, box, lut, levels, label, horizontal=wide)
+        ax.colorbar_label = label
+        ax.levels = list(levels)
+    return ax
+
+
+def _ql_front(cv, cell, front, extra):
+    """The front against time in the figure cell ``cell``."""
+    from engine import render
+
+    ft, fx = (np.asarray(v, float) for v in front)
+    series = [("front", ft, fx, False)] + [(k, np.asarray(tt, float), np.asarray(xx, float), True)
+                                           for k, (tt, xx) in (extra or {}).items()]
+    allt = np.concatenate([s[1] for s in series])
+    allx = np.concatenate([s[2] for s in series])
+    allt, allx = allt[np.isfinite(allt)], allx[np.isfinite(allx)]
+    t0, t1 = (float(allt.min()), float(allt.max())) if allt.size else (0.0, 1.0)
+    x0, x1 = (float(allx.min()), float(allx.max())) if allx.size else (0.0, 1.0)
+    if t1 <= t0:
+        t1 = t0 + 1.0
+    if x1 <= x0:
+        x0, x1 = x0 - 0.5, x1 + 0.5
+    pt, px = 0.05 * (t1 - t0), 0.05 * (x1 - x0)
+    l, t, r, b = cell
+    ax = render.Axes(cv, (l + 90, t + 34, r - 24, b - 50), (t0 - pt, t1 + pt), (x0 - px, x1 + px))
+    xt, yt = render.nice_ticks(*ax.xlim), render.nice_ticks(*ax.ylim)
+    ax.grid(xt, yt)
+    for k, (name, tt, xx, dashed) in enumerate(series):
+        ax.line(tt, xx, render.LINE_COLOURS[k % len(render.LINE_COLOURS)], dashed=dashed, label=name)
+    ax.frame("front against time", "t (s)", "front distance from the runout origin (m)", xt, yt)
+    ax.draw_legend("upper left")
+    return ax
+
+
 def quicklook_figure(scn, scene, rec, p_max: np.ndarray, classes: np.ndarray | None, front, extra, summary):
-    """The figure of ``quicklook.png`` (2D runs): peak depth, peak speed and peak pressure, or
-    with report.intensity the intensity classes, each over hillshade with the release outline,
-    cropped to the reached cells and the release; the front against time in the fourth panel."""
+    """The figure of ``quicklook.png`` (2D runs), an ``engine.render.Canvas``: peak depth, peak
+    speed and peak pressure, or with report.intensity the intensity classes, each over
+    hillshade with the release outline, cropped to the reached cells and the release, a colour
+    bar (or the classes' legend) with its units, a scale bar and a north arrow; the front
+    against time in the fourth panel. Drawn through Pillow (``engine.render``), not the
+    plotting library."""
+    from engine import render
+
     ter = scene.terrain
     extent = ter.extent()
     hole = ter.nodata_mask[::-1] if ter.nodata_mask is not None else np.zeros(ter.z.shape, bool)
@@ -200,13 +328,22 @@ def quicklook_figure(scn, scene, rec, p_max: np.ndarray, classes: np.ndarray | N
     depth = masked(rec.max_depth)
     speed = masked(rec.max_speed)
     press = masked(p_max)
-    fig, axes = figure(4, (view[3] - view[2]) / max(view[1] - view[0], 1e-9))
-    common = dict(shade=shade, outline=release, view=view, fig=fig)
-    map_panel(axes[0], extent, grid=depth, title="peak flow depth", label="peak flow depth (m)",
-              levels=nice_levels(float(np.nanmax(depth)) if reached.any() else 1.0, start=thr),
-              cmap="Blues", **common)
-    map_panel(axes[1], extent, grid=speed, title="peak speed", label="peak speed (m/s)",
-              levels=nice_levels(float(np.nanmax(speed)) if reached.any() else 1.0), cmap="YlOrRd", **common)
+    aspect = (view[3] - view[2]) / max(view[1] - view[0], 1e-9)
+    wide = aspect < 0.4  # a strip (a flume): the maps one above the other, colour bars below them
+    cols = 1 if wide else 2
+    w = 6.2 * cols if cols > 1 else 11.0
+    row_h = max(2.6, min(8.0, (w / cols - 2.0) * aspect + 1.2)) + (0.9 if wide else 0.0)
+    rows = math.ceil(4 / cols)
+    top = 40
+    cv = render.Canvas(w * DPI, rows * row_h * DPI + top)
+    cw, ch = w * DPI / cols, row_h * DPI
+    cells = [(int((k % cols) * cw), int(top + (k // cols) * ch), int((k % cols + 1) * cw), int(top + (k // cols + 1) * ch))
+             for k in range(4)]
+    common = dict(shade=shade, outline=release, view=view, wide=wide)
+    _ql_map(cv, cells[0], extent, grid=depth, title="peak flow depth", label="peak flow depth (m)",
+            levels=nice_levels(float(np.nanmax(depth)) if reached.any() else 1.0, start=thr), cmap="Blues", **common)
+    _ql_map(cv, cells[1], extent, grid=speed, title="peak speed", label="peak speed (m/s)",
+            levels=nice_levels(float(np.nanmax(speed)) if reached.any() else 1.0), cmap="YlOrRd", **common)
     if classes is not None:
         sp = scn.report.intensity
         th = sp.pressure if sp.by == "pressure" else sp.depth
@@ -218,23 +355,67 @@ def quicklook_figure(scn, scene, rec, p_max: np.ndarray, classes: np.ndarray | N
                      f"medium, h < {th[1]:g} m and hv < {hv[1]:g} m2/s", f"high, h >= {th[1]:g} m or hv >= {hv[1]:g} m2/s")
         cls = {k: (names[k - 1], INTENSITY_CLASSES[k][1]) for k in (1, 2, 3)}
         g = np.where(hole, np.nan, classes[::-1].astype(float))
-        map_panel(axes[2], extent, grid=g, title=f"intensity by {'peak pressure' if sp.by == 'pressure' else 'depth and depth x speed'}",
-                  label="intensity class", classes=cls, **common)
+        _ql_map(cv, cells[2], extent, grid=g, title=f"intensity by {'peak pressure' if sp.by == 'pressure' else 'depth and depth x speed'}",
+                label="intensity class", classes=cls, **common)
     else:
-        map_panel(axes[2], extent, grid=press, title="peak pressure rho v^2", label="peak pressure (kPa)",
-                  levels=nice_levels(float(np.nanmax(press)) if reached.any() else 1.0, fixed=(3.0, 30.0)),
-                  cmap="magma_r", **common)
-    _front_panel(axes[3], front, extra)
+        _ql_map(cv, cells[2], extent, grid=press, title="peak pressure rho v^2", label="peak pressure (kPa)",
+                levels=nice_levels(float(np.nanmax(press)) if reached.any() else 1.0, fixed=(3.0, 30.0)),
+                cmap="magma_r", **common)
+    _ql_front(cv, cells[3], front, extra)
     run = summary.get("path", {}) or {}
     along = f", along report.path {run['runout_m']:.0f} m" if run.get("runout_m") is not None else ""
-    fig.suptitle(f"{scn.scenario.name}: cells reached (peak depth > {thr:g} m); straight-line runout "
-                 f"{summary.get('runout_m') or 0:.0f} m{along}", fontsize=11)
-    return fig
+    cv.title(f"{scn.scenario.name}: cells reached (peak depth > {thr:g} m); straight-line runout "
+             f"{summary.get('runout_m') or 0:.0f} m{along}")
+    return cv
 
 
 def write_quicklook_map(path, scn, scene, rec, p_max, classes, front, extra, summary) -> None:
     """``quicklook.png`` of a 2D run (``quicklook_figure``)."""
-    quicklook_figure(scn, scene, rec, p_max, classes, front, extra, summary).savefig(path, dpi=110)
+    quicklook_figure(scn, scene, rec, p_max, classes, front, extra, summary).save(path)
+
+
+def _limits(values, pad: float = 0.05) -> tuple[float, float]:
+    v = np.concatenate([np.ravel(np.asarray(a, float)) for a in values])
+    v = v[np.isfinite(v)]
+    lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 1.0)
+    if hi <= lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    return lo - pad * (hi - lo), hi + pad * (hi - lo)
+
+
+def quicklook_profile_figure(ter, deposit: np.ndarray, front_t, front_x, title: str, extra_fronts: dict | None = None):
+    """The figure of a 1D run's ``quicklook.png`` (an ``engine.render.Canvas``): the deposit
+    (brown) over the terrain profile (black) against x, and the front position against time
+    (the solid and fluid fronts dashed where given)."""
+    from engine import render
+
+    xs, _ = ter.cell_centres()
+    z = np.asarray(ter.z[0], float)
+    top = z + np.asarray(deposit[0], float)
+    cv = render.Canvas(11.0 * DPI, 4.2 * DPI)
+    split = int(cv.image.width * 1.6 / 2.6)
+    h = cv.image.height
+    ax1 = render.Axes(cv, (90, 34, split - 30, h - 50), _limits([xs], 0.0), _limits([z, top]))
+    xt, yt = render.nice_ticks(*ax1.xlim), render.nice_ticks(*ax1.ylim)
+    ax1.fill_between(xs, z, top, render.BROWN, label="deposit")
+    ax1.line(xs, z, (0, 0, 0), width=1, label="terrain")
+    ax1.frame(title, "x (m)", "elevation (m)", xt, yt)
+    ax1.draw_legend("upper right")
+    series = [("front", front_t, front_x, False)] + [(k, tt, xx, True) for k, (tt, xx) in (extra_fronts or {}).items()]
+    ax2 = render.Axes(cv, (split + 80, 34, cv.image.width - 20, h - 50), _limits([s[1] for s in series]),
+                      _limits([s[2] for s in series]))
+    xt, yt = render.nice_ticks(*ax2.xlim), render.nice_ticks(*ax2.ylim)
+    ax2.grid(xt, yt)
+    for k, (name, tt, xx, dashed) in enumerate(series):
+        ax2.line(tt, xx, render.LINE_COLOURS[k % len(render.LINE_COLOURS)], dashed=dashed, label=name)
+    ax2.frame("", "t (s)", "front position (m)", xt, yt)
+    ax2.draw_legend("upper left")
+    return cv
+
+
+def write_quicklook_profile(path, ter, deposit, front_t, front_x, title: str, extra_fronts: dict | None = None) -> None:
+    """``quicklook.png`` of a 1D run (``quicklook_profile_figure``)."""
+    quicklook_profile_figure(ter, deposit, front_t, front_x, title, extra_fronts).save(path)
 
 
 PROBABILITY_LEVELS = [0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0]

@@ -291,8 +291,10 @@ def write_outputs(folder: Path, scn: Scenario, scene: Scene, rec: Recorder, summ
 
             write_quicklook_map(folder / "quicklook.png", scn, scene, rec, p_max, classes, (ft, fx), extra, summary)
         else:
-            io.write_quicklook(folder / "quicklook.png", ter, dep, ft, fx,
-                               f"{scn.scenario.name}: deposit, runout {summary['runout_m'] or 0:.1f} m", extra)
+            from engine.maps import write_quicklook_profile
+
+            write_quicklook_profile(folder / "quicklook.png", ter, dep, ft, fx,
+                                    f"{scn.scenario.name}: deposit, runout {summary['runout_m'] or 0:.1f} m", extra)
     if scene.path is not None:
         write_profile(folder, scn, scene, rec)
     (folder / "summary.json").write_text(json.dumps(summary, indent=2))

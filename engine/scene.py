@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine import gis
+from engine import gis, start_numba
 from engine.config import Box, Scenario, VectorSource, material_warnings
 from engine.errors import InputRasterError, ScenarioError
 from engine.terrain import Terrain, generate
@@ -114,6 +114,7 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
                 particle_limit: tuple[int, str] | None = None) -> Scene:
     """``particle_limit``: (count, name) of a deployment's limit; a spacing whose particle count,
     estimated from the release area, exceeds it is refused before any particle is made."""
+    start_numba()  # before the first kernel (terrain.sample): Numba's registries without scipy.linalg
     base = Path(base) if base is not None else None
     dim = scn.scenario.dimension
     warnings: list[str] = material_warnings(scn)

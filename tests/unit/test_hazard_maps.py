@@ -119,28 +119,75 @@ def _fake_run(intensity=None):
     return scn, scene, rec, 2000.0 * speed ** 2 / 1000.0
 
 
-def test_quicklook_has_the_three_maps_and_the_front():
-    """Four visible panels: peak depth, peak speed, peak pressure (the intensity classes with
+def test_quicklook_has_the_three_maps_and_the_front(tmp_path):
+    """Four panels: peak depth, peak speed, peak pressure (the intensity classes with
     report.intensity), front against time; the maps' colour bars name their units, the classes'
-    legend names the thresholds; the view is cropped to the reached cells."""
+    legend names the thresholds; the view is cropped to the reached cells. The PNG (drawn
+    through Pillow, engine.render) holds each map's class colours: the first class colours of
+    the depth, speed and pressure bars, and the three intensity colours."""
+    from PIL import Image
+
+    from engine import render
+
     scn, scene, rec, pk = _fake_run()
     fig = quicklook_figure(scn, scene, rec, pk, None, ([0, 1], [0, 5]), None, {"runout_m": 12.0})
-    axes = [a for a in fig.axes if a.get_visible() and a.get_title()]
-    assert [a.get_title() for a in axes] == ["peak flow depth (black line: release)",
-                                             "peak speed (black line: release)",
-                                             "peak pressure rho v^2 (black line: release)", "front against time"]
-    labels = {a.get_ylabel() for a in fig.axes}
+    axes = [a for a in fig.axes if a.title]
+    assert [a.title for a in axes] == ["peak flow depth (black line: release)",
+                                       "peak speed (black line: release)",
+                                       "peak pressure rho v^2 (black line: release)", "front against time"]
+    labels = {a.colorbar_label for a in fig.axes}
     assert {"peak flow depth (m)", "peak speed (m/s)", "peak pressure (kPa)"} <= labels
-    x0, x1 = axes[0].get_xlim()
+    assert [a.xlabel for a in axes[:3]] == ["easting (m)"] * 3 and axes[3].xlabel == "t (s)"
+    assert axes[3].legend == ["front"]
+    x0, x1 = axes[0].xlim
     assert x1 - x0 < 60.0  # cropped to the flow, not the whole 60 m grid
+    assert fig.suptitle.startswith("fake: cells reached (peak depth > 0.01 m); straight-line runout 12 m")
+    fig.save(tmp_path / "q.png")
+    img = np.asarray(Image.open(tmp_path / "q.png").convert("RGB")).reshape(-1, 3)
+    present = {tuple(c) for c in np.unique(img, axis=0)}
+    for ax, name in zip(axes[:3], ("Blues", "YlOrRd", "magma_r"), strict=True):
+        bar = np.round(render.colours(name, len(ax.levels) - 1)).astype(int)
+        assert tuple(bar[0]) in present and tuple(bar[-1]) in present, (name, bar)
     sp = IntensitySection()
     scn, scene, rec, pk = _fake_run(sp)
     cls = intensity_classes(sp, rec.max_depth, rec.max_speed, pk, rec.max_depth > 0.01)
     fig = quicklook_figure(scn, scene, rec, pk, cls, ([0, 1], [0, 5]), None, {"runout_m": 12.0})
-    axes = [a for a in fig.axes if a.get_visible() and a.get_title()]
-    assert axes[2].get_title() == "intensity by peak pressure (black line: release)"
-    legend = [t.get_text() for t in axes[2].get_legend().get_texts()]
-    assert legend == ["low, p < 3 kPa", "medium, 3 <= p < 30 kPa", "high, p >= 30 kPa"]
+    axes = [a for a in fig.axes if a.title]
+    assert axes[2].title == "intensity by peak pressure (black line: release)"
+    assert axes[2].legend == ["low, p < 3 kPa", "medium, 3 <= p < 30 kPa", "high, p >= 30 kPa"]
+    assert axes[2].colorbar_label == "intensity class"
+    fig.save(tmp_path / "i.png")
+    img = np.asarray(Image.open(tmp_path / "i.png").convert("RGB")).reshape(-1, 3)
+    present = {tuple(c) for c in np.unique(img, axis=0)}
+    assert all(INTENSITY_CLASSES[k][1][:3] in present for k in (1, 2, 3))  # the legend's swatches
+
+
+def test_the_quicklook_colours_are_the_plotting_library_maps():
+    """engine.render keeps anchor colours of the plotting library's Blues, YlOrRd, magma_r and
+    plasma_r and interpolates them linearly: within 5/255 of the library's own maps at 201
+    points, and at the class colours the maps use (0.1 ... 0.95)."""
+    from matplotlib import colormaps
+
+    from engine import render
+
+    x = np.linspace(0, 1, 201)
+    for name in ("Blues", "YlOrRd", "magma_r", "plasma_r"):
+        ref = colormaps[name](x)[:, :3] * 255
+        assert np.abs(render.cmap(name, x) - ref).max() < 5.0, name
+        for n in (1, 3, 7):
+            pos = np.linspace(0.1, 0.95, n) if n > 1 else [0.7]
+            assert np.abs(render.colours(name, n) - colormaps[name](pos)[:, :3] * 255).max() < 5.0, (name, n)
+
+
+def test_class_index_follows_the_levels():
+    """A value v is in class k where levels[k] <= v < levels[k + 1]; below the first edge the
+    first class, at or past the last edge the last class (as a classed colour bar with no
+    extensions draws it); NaN none (-1)."""
+    from engine.maps import class_index
+
+    lv = [0.01, 0.1, 1.0, 2.0]
+    g = np.array([0.0, 0.01, 0.05, 0.1, 1.5, 2.0, 9.0, np.nan])
+    assert class_index(g, lv).tolist() == [0, 0, 0, 1, 2, 2, 2, -1]
 
 
 def test_probability_map_of_an_ensemble(tmp_path):

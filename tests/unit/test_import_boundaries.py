@@ -97,8 +97,10 @@ def test_a_run_imports_only_what_its_products_need(tmp_path):
     """The process floor (issue 18 item 5): a run with ``report.snapshots = false`` and
     ``quicklook = false`` imports neither the plotting library, nor xarray / h5netcdf / h5py,
     nor the service stack, nor boto3 (which rasterio would import for S3 sessions the engine
-    refuses: ``engine.io.load_rasterio``); with the defaults, the plotting library and h5netcdf
-    are imported (they are used). boto3 stays importable afterwards."""
+    refuses: ``engine.io.load_rasterio``), nor scipy.linalg (``engine.start_numba``); with the
+    defaults, h5netcdf and Pillow are imported (the snapshots and the quicklook use them) and
+    still not the plotting library (``engine.render`` draws the quicklook). boto3 stays
+    importable afterwards."""
     import subprocess
     import sys
 
@@ -110,7 +112,7 @@ def test_a_run_imports_only_what_its_products_need(tmp_path):
             "d['report'] = {'snapshots': sys.argv[1] == '1', 'quicklook': sys.argv[1] == '1'}\n"
             "api.run(load_scenario(d), None, sys.argv[2])\n"
             "names = ('matplotlib', 'xarray', 'h5netcdf', 'h5py', 'boto3', 'botocore', 'fastapi', 'celery', 'uvicorn',"
-            " 'service', 'worker')\n"
+            " 'service', 'worker', 'scipy.linalg', 'PIL')\n"
             "loaded = sorted(n for n in names if n in sys.modules)\n"
             "try:\n"
             "    import boto3  # noqa: F401\n"
@@ -129,8 +131,69 @@ def test_a_run_imports_only_what_its_products_need(tmp_path):
     assert rio and loaded == [], runs
     assert boto in ("importable", "absent"), boto
     loaded, _, _ = runs["1"]
-    assert "matplotlib" in loaded and "h5netcdf" in loaded and "boto3" not in loaded, loaded
-    assert not {"xarray", "fastapi", "celery", "uvicorn", "service", "worker"} & set(loaded), loaded
+    assert "PIL" in loaded and "h5netcdf" in loaded and "boto3" not in loaded, loaded
+    assert not {"matplotlib", "scipy.linalg", "xarray", "fastapi", "celery", "uvicorn", "service", "worker"} & set(loaded), loaded
+
+
+RUN_CLI = """
+import contextlib, io, json, sys
+import runout.cli
+with contextlib.redirect_stdout(io.StringIO()):
+    rc = runout.cli.main(["run", sys.argv[1], "--out", sys.argv[2], "--quiet"])
+names = ("matplotlib", "xarray", "h5netcdf", "h5py", "scipy.linalg", "celery", "fastapi", "uvicorn", "starlette",
+         "redis", "kombu", "boto3", "PIL", "rasterio", "numba")
+print(json.dumps([rc, sorted(n for n in names if n in sys.modules)]))
+"""
+
+
+def test_the_runout_command_imports_only_what_its_products_need(tmp_path):
+    """``runout run`` (the console script's ``runout.cli.main``, which also registers the
+    service's subcommands) of a dry 2D and a dry 1D scene, in fresh interpreters: without
+    snapshots none of the plotting library, xarray, h5netcdf / h5py, scipy.linalg, the service
+    stack (Celery, FastAPI, uvicorn, Redis) or boto3 is imported; with the default products
+    only h5netcdf / h5py (snapshots.nc) and Pillow (quicklook.png) are added, still not the
+    plotting library. The numerics (Numba) and the rasters (rasterio) are imported in every
+    case: a run needs them."""
+    import json
+    import subprocess
+    import sys
+
+    import tomli_w
+
+    dry_2d = {"scenario": {"name": "dry-2d", "dimension": 2, "end_time": 0.04, "output_interval": 0.02},
+              "terrain": {"kind": "plane", "slope_deg": 25.0, "length": 20.0, "width": 6.0, "cell": 0.5},
+              "release": {"box": {"x": [1.0, 4.0], "y": [-1.5, 1.5], "thickness": 0.5}},
+              "model": {"rheology": {"law": "voellmy", "mu": 0.2, "xi": 500.0}, "pore_pressure": {"model": "none"}},
+              "numerics": {"particles": 40}}
+    dry_1d = {"scenario": {"name": "dry-1d", "dimension": 1, "end_time": 0.04, "output_interval": 0.02},
+              "terrain": {"kind": "plane", "slope_deg": 20.0, "length": 20.0, "cell": 0.5},
+              "release": {"box": {"x": [1.0, 5.0], "thickness": 1.0}},
+              "model": {"rheology": {"law": "voellmy", "mu": 0.2, "xi": 500.0}, "pore_pressure": {"model": "none"}},
+              "numerics": {"particles": 30}}
+    always = {"numba", "rasterio"}
+    never = {"matplotlib", "xarray", "scipy.linalg", "celery", "fastapi", "uvicorn", "starlette", "redis", "kombu",
+             "boto3"}
+    for name, d in (("2d", dry_2d), ("1d", dry_1d)):
+        for snapshots in (False, True):
+            scn = tmp_path / f"{name}-{snapshots}.toml"
+            scn.write_text(tomli_w.dumps({**d, "report": {"snapshots": snapshots}}))
+            out = subprocess.run([sys.executable, "-c", RUN_CLI, str(scn), str(tmp_path / f"out-{name}-{snapshots}")],
+                                 cwd=ROOT, capture_output=True, text=True, check=True)
+            rc, loaded = json.loads(out.stdout.strip().splitlines()[-1])
+            assert rc == 0 and (tmp_path / f"out-{name}-{snapshots}" / "quicklook.png").is_file(), out.stderr
+            assert always <= set(loaded) and not never & set(loaded), (name, snapshots, loaded)
+            assert "PIL" in loaded
+            assert ({"h5netcdf", "h5py"} <= set(loaded)) is snapshots, (name, snapshots, loaded)
+
+
+def test_no_kernel_uses_the_inner_product_numba_starts_without():
+    """``engine.start_numba`` loads Numba's NumPy implementations with scipy.linalg hidden, which
+    changes only the inner product ``np.convolve`` and ``np.correlate`` use (a plain loop
+    instead of BLAS); no engine module calls either, so no kernel's result depends on it."""
+    import re
+
+    for f in (ROOT / "engine").glob("*.py"):
+        assert not re.search(r"\b(np|numpy)\.(convolve|correlate)\s*\(", f.read_text()), f
 
 
 def test_worker_modules_import_one_way():
