@@ -2,6 +2,18 @@
 
     python benchmarks/bench_cold_start.py [--out benchmarks/results/cold_start.json] [--base /path/to/old/checkout]
                                           [--threads 1]
+    python benchmarks/bench_cold_start.py --floor [--base /path/to/old/checkout] [--runs 5]
+                                          [--out benchmarks/results/process_floor.json]
+
+The process floor (``--floor``, issue 18 item 5): ``runout run`` (``python -m runout.cli``, the
+console script's module) of the warm-up's 2D scene ``2d-one-phase-walls-voellmy-fd`` (40 nodes,
+2 steps) written as a TOML, with the default products and with ``report.snapshots = false`` and
+``quicklook = false``, and of the same scene dry (``pore_pressure = "none"``, no draining zone),
+in fresh subprocesses on a warm Numba cache (one discarded run first, a cache folder per
+checkout), this checkout and ``--base`` in turn, ``--runs`` each: median wall and CPU (user +
+system of the child) seconds, with the load average before each run. Then, on this checkout,
+where one process's CPU goes (``FLOOR_PARTS``: the stages of ``runout run`` timed with
+``time.process_time`` in one interpreter, median of 3).
 
 Cold start: in fresh subprocesses, ``runout run`` of ``scenarios/dam_break_1d.toml`` and of
 ``scenarios/incline_voellmy.toml --fidelity screening``, each first with an empty temporary
@@ -27,6 +39,7 @@ import argparse
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -178,11 +191,140 @@ def output_cost(repo: Path, work: Path) -> list[dict]:
     return rows
 
 
+def floor_scenes(work: Path) -> dict[str, Path]:
+    """The tiny scenes of the process floor as TOML files (see the module docstring)."""
+    import copy
+
+    import tomli_w
+
+    from engine.warmup import SCENARIOS
+
+    base = copy.deepcopy(SCENARIOS["2d-one-phase-walls-voellmy-fd"])
+    dry = copy.deepcopy(base)
+    dry["model"]["pore_pressure"] = {"model": "none"}
+    dry["zones"].pop("permeable")
+    dry["release"].pop("p_rel")
+    off = {"snapshots": False, "quicklook": False}
+    scenes = {"default_products": base, "no_snapshots_no_quicklook": {**base, "report": off},
+              "dry_default_products": dry, "dry_no_snapshots_no_quicklook": {**dry, "report": off}}
+    out = {}
+    for name, d in scenes.items():
+        out[name] = work / f"{name}.toml"
+        out[name].write_text(tomli_w.dumps(d))
+    return out
+
+
+def _floor_run(repo: Path, cache: Path, scene: Path, out: Path) -> tuple[float, float]:
+    """(wall s, CPU s) of one ``runout run`` in a fresh interpreter."""
+    c0 = _children_cpu()
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "runout.cli", "run", str(scene), "--out", str(out), "--quiet",
+                        "--overwrite"], cwd=repo, env=_env(cache, repo), capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"runout run {scene} in {repo} failed:\n{p.stderr[-3000:]}")
+    return wall, _children_cpu() - c0
+
+
+FLOOR_PARTS = r"""
+import json, sys, time
+from pathlib import Path
+T = [("start", time.process_time())]
+def mark(n):
+    T.append((n, time.process_time()))
+import numpy; mark("numpy")
+import runout.cli; mark("runout.cli and engine.cli")
+runout.cli.build_parser(); mark("the command's parser (service.cli, engine.calibrate: the scenario models, pydantic)")
+from engine.config import load_scenario
+scn = load_scenario(Path(sys.argv[1])); mark("load_scenario")
+import numba; mark("numba import")
+from engine import api; mark("engine.api import (engine modules, their kernels' dispatchers)")
+import engine
+if hasattr(engine, "start_numba"):
+    engine.start_numba()
+else:  # before engine.start_numba: what the first kernel load sets up
+    from numba.core.registry import cpu_target
+    cpu_target.target_context.refresh()
+mark("Numba's registries (the first kernel load's set-up)")
+from engine import io, maps
+sp = {}
+def timed(owner, name, label):
+    f = getattr(owner, name)
+    def g(*a, **k):
+        t = time.process_time()
+        try:
+            return f(*a, **k)
+        finally:
+            sp[label] = sp.get(label, 0.0) + time.process_time() - t
+    setattr(owner, name, g)
+timed(api, "build_scene", "scene")
+timed(api, "simulate", "simulation (kernels loaded from the cache, steps)")
+timed(io, "write_cog", "COGs (rasterio's import in the first)")
+timed(maps, "write_quicklook_map", "quicklook.png")
+for m in ("__init__", "start", "frame", "close"):
+    timed(io.SnapshotWriter, m, "snapshots.nc (h5netcdf's import in the first)")
+api.run(scn, None, Path(sys.argv[2]))
+mark("api.run")
+parts = {n: round(t - T[i][1], 4) for i, (n, t) in enumerate(T[1:])}
+parts["api.run: of which"] = {k: round(v, 4) for k, v in sp.items()}
+parts["total (after the interpreter's start)"] = round(T[-1][1], 4)
+print(json.dumps(parts))
+"""
+
+
+def floor_parts(repo: Path, cache: Path, scene: Path, work: Path, n: int = 3) -> dict:
+    rows = []
+    for _ in range(n):
+        out = Path(tempfile.mkdtemp(prefix="parts-", dir=work)) / "o"
+        p = subprocess.run([sys.executable, "-c", FLOOR_PARTS, str(scene), str(out)], cwd=repo,
+                           env=_env(cache, repo), capture_output=True, text=True)
+        if p.returncode != 0:
+            raise RuntimeError(p.stderr[-3000:])
+        rows.append(json.loads(p.stdout.strip().splitlines()[-1]))
+
+    def med(vals):
+        return round(statistics.median(vals), 4)
+
+    out = {}
+    for k, v in rows[0].items():
+        if isinstance(v, dict):
+            out[k] = {kk: med([r[k][kk] for r in rows]) for kk in v}
+        else:
+            out[k] = med([r[k] for r in rows])
+    return out
+
+
+def process_floor(base: Path | None, runs: int, work: Path) -> dict:
+    scenes = floor_scenes(work)
+    repos = {"after": ROOT} | ({"before": base} if base else {})
+    caches = {k: Path(tempfile.mkdtemp(prefix=f"numba-floor-{k}-", dir=work)) for k in repos}
+    res: dict = {}
+    for name, scene in scenes.items():
+        for k, repo in repos.items():  # warm each checkout's cache on this scene (discarded)
+            _floor_run(repo, caches[k], scene, work / f"warm-{k}-{name}")
+        rec = {k: {"wall_s": [], "cpu_s": [], "load_avg_1m": []} for k in repos}
+        for i in range(runs):
+            for k, repo in repos.items():  # in turn
+                rec[k]["load_avg_1m"].append(round(os.getloadavg()[0], 2))
+                w, c = _floor_run(repo, caches[k], scene, work / f"{k}-{name}-{i}")
+                rec[k]["wall_s"].append(round(w, 3))
+                rec[k]["cpu_s"].append(round(c, 3))
+        res[name] = {k: {"median_wall_s": round(statistics.median(r["wall_s"]), 3),
+                         "median_cpu_s": round(statistics.median(r["cpu_s"]), 3), **r} for k, r in rec.items()}
+        print(name, {k: (v["median_wall_s"], v["median_cpu_s"]) for k, v in res[name].items()}, file=sys.stderr,
+              flush=True)
+    res["parts_cpu_s"] = {name: floor_parts(ROOT, caches["after"], scenes[name], work)
+                          for name in ("default_products", "dry_no_snapshots_no_quicklook")}
+    return res
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=None, help="JSON file to write (default: print)")
     ap.add_argument("--base", default=None, help="another checkout to measure the output cost on (before)")
     ap.add_argument("--skip-cold", action="store_true")
+    ap.add_argument("--floor", action="store_true", help="measure the process floor instead (see the docstring)")
+    ap.add_argument("--runs", type=int, default=5, help="runs of each checkout per scene (--floor)")
     ap.add_argument("--threads", type=int, default=1,
                     help="NUMBA_NUM_THREADS of the runs (default 1: on a shared machine two threads "
                     "oversubscribed by other work make small runs many times slower)")
@@ -192,6 +334,12 @@ def main(argv=None) -> int:
                  "load_average_at_start": list(os.getloadavg())}
     with tempfile.TemporaryDirectory(prefix="bench-cold-") as tmp:
         work = Path(tmp)
+        if a.floor:
+            res["process_floor"] = process_floor(Path(a.base).resolve() if a.base else None, a.runs, work)
+            res["base"] = a.base
+            res["load_average_at_end"] = list(os.getloadavg())
+            emit(res, a.out)
+            return 0
         if not a.skip_cold:
             res["cold_start"] = cold_start(work)
         elif a.out and Path(a.out).is_file():  # keep the cold-start figures of an earlier run

@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 
 from engine.config import Scenario, c_v_of, is_saturated, oedometric_modulus
-from engine.fd_column import INIT_PROFILES
 from engine.kernels import KERNELS, lattice_sum
 from engine.law_params import DRAG, EROSION, RHEOLOGY, ManningParams
 from engine.rheology import LAWS
@@ -85,10 +84,16 @@ def prepare(scn: Scenario, scene: Scene):
     c_v = c_v_of(scn, drag_conductivity(scn))
     E_m = oedometric_modulus(pp)
     scheme = {"ftcs": 0, "theta": 1, "cn": 1, "auto": 2}[pp.scheme]
+    fd_init = 0  # read by the FD columns only
+    if choice["pore_pressure"] == "fd":
+        # the FD kernels load for runs with FD columns only
+        from engine.fd_column import INIT_PROFILES
+
+        fd_init = INIT_PROFILES[pp.initial_profile]
     phys = Physics(g=mat.g, rho=rho, rho_b=rho_b, rho_w=mat.rho_w, law_id=law.law_id, law_params=params,
                    curvature=scn.model.curvature, pore_model=choice["pore_pressure"], c_v=c_v, E_m=E_m,
                    nz=pp.nz, fd_scheme=scheme, fd_theta=pp.theta, drained=scene.drained,
-                   fd_init=INIT_PROFILES[pp.initial_profile], fd_porosity=pp.porosity_source)
+                   fd_init=fd_init, fd_porosity=pp.porosity_source)
     res = scn.numerics.resolved(dim)
     nm = scn.numerics
     num = Numerics(dim=dim, kernel_id=KERNELS[nm.kernel], integrator=res["integrator"], cfl=res["cfl"],
@@ -156,11 +161,11 @@ def _prepare_two_phase(scn, scene, phys, num, choice, lp, law, hsm0):
 
 def make_entrainment(scn: Scenario, scene: Scene):
     """The entrainment step of the scenario, or None (no law, or no erodible zone)."""
-    from engine.erosion import Entrainment
-
     law = EROSION[scn.model.erosion.law]
     if law.name == "none" or scene.erodible is None:
         return None
+    from engine.erosion import Entrainment  # its kernels load for runs with entrainment only
+
     params = EROSION.pack(scn.model.erosion, scn.material.rho_s, scn.material.rho_w, scn.material.g)
     por_bed = 1.0 - scn.release.solid_fraction
     return Entrainment(scene.terrain, scene.erodible, law.law_id, params, por_bed=por_bed)

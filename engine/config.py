@@ -31,7 +31,7 @@ from engine.law_params import (
 
 class _Strict(BaseModel):
     # inf and NaN are refused in every number of the schema (a +inf thickness failed the run at t = 0)
-    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False, defer_build=True)
 
 
 # --------------------------------------------------------------------------- [scenario]

@@ -197,18 +197,18 @@ class Axes:
         ex0, ex1, ey0, ey1 = extent
         dx, dy = (ex1 - ex0) / nx, (ey1 - ey0) / ny
         m = np.pad(mask.astype(bool), 1)
-        draw = self.c.draw
-        l, t, r, b = self.box
         vi, vj = np.nonzero(m[1:-1, 1:] != m[1:-1, :-1])  # vertical edges: left of column vj
         hi, hj = np.nonzero(m[1:, 1:-1] != m[:-1, 1:-1])  # horizontal edges: above row hi
-        segs = [((ex0 + j * dx, ey1 - i * dy), (ex0 + j * dx, ey1 - (i + 1) * dy)) for i, j in zip(vi, vj, strict=True)]
-        segs += [((ex0 + j * dx, ey1 - i * dy), (ex0 + (j + 1) * dx, ey1 - i * dy)) for i, j in zip(hi, hj, strict=True)]
-        for (xa, ya), (xb, yb) in segs:
-            (pa, qa), (pb, qb) = self.px(xa, ya), self.px(xb, yb)
-            if max(pa, pb) < l or min(pa, pb) > r or max(qa, qb) < t or min(qa, qb) > b:
-                continue
-            draw.line((max(l, min(r, pa)), max(t, min(b, qa)), max(l, min(r, pb)), max(t, min(b, qb))),
-                      fill=(0, 0, 0), width=width)
+        xa = np.concatenate([ex0 + vj * dx, ex0 + hj * dx])
+        xb = np.concatenate([ex0 + vj * dx, ex0 + (hj + 1) * dx])
+        ya = np.concatenate([ey1 - vi * dy, ey1 - hi * dy])
+        yb = np.concatenate([ey1 - (vi + 1) * dy, ey1 - hi * dy])
+        l, t, r, b = self.box
+        (pa, qa), (pb, qb) = self.px(xa, ya), self.px(xb, yb)
+        keep = ~((np.maximum(pa, pb) < l) | (np.minimum(pa, pb) > r) | (np.maximum(qa, qb) < t) | (np.minimum(qa, qb) > b))
+        draw = self.c.draw
+        for seg in np.stack([np.clip(pa, l, r), np.clip(qa, t, b), np.clip(pb, l, r), np.clip(qb, t, b)], axis=1)[keep]:
+            draw.line(tuple(float(v) for v in seg), fill=(0, 0, 0), width=width)
 
     def line(self, x, y, colour=LINE_COLOURS[0], width: int = 2, dashed: bool = False, label: str = "") -> None:
         px, py = self.px(x, y)

@@ -29,7 +29,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from engine import sph, twophase
+from engine import sph
 from engine.kernels import SUPPORT
 from engine.neighbours import VerletList, mirror_ghosts
 from engine.rheology import basal_tau
@@ -360,6 +360,9 @@ class TwoPhase(Mixture):
         s.pbar_ext[:n] = pbar
         if nl.ng:
             copy_ghosts(nl.src, n, s.pbar_ext, s.phase_ext)
+        # two-phase runs only: a one-phase run does not load its kernels
+        from engine import twophase
+
         twophase.depth2(x_ext, s.v_ext, s.vol_ext, s.inv_ext, s.hsm_ext, s.phase_ext, s.pbar_ext, s.active_ext, n, num.kernel_id, num.dim, num.shepard,
                         num.kernel_scale, nl.off, nl.nbr, out.H, out.Hsum, out.H_oth, out.v_oth, out.pbar_oth,
                         s.cnt, s.pj, s.pdx, s.pdy, s.pdw)

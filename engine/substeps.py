@@ -17,7 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from engine import fd_column, sph, twophase
+from engine import sph
+
+# engine.twophase (and the drag laws of engine.interaction) and engine.fd_column are imported by
+# the steps that use them: a one-phase or a dry run does not load their kernels (the process floor)
 
 
 @dataclass
@@ -103,6 +106,8 @@ class Drag:
         n = P.n
         area = np.where(P.H > 0, P.vol / np.maximum(P.H, 1e-300), 0.0)  # plan area of a node
         mass = self.rho_a * P.vol
+        from engine import twophase
+
         twophase.drag_totals(P.x, area, rhs0.H_mix, rhs0.por, P.hsm, P.phase, P.active, n, num.kernel_id,
                              num.dim, phys.drag_law, phys.drag_params, num.kernel_scale, nl.off, nl.nbr,
                              self.k_tot, self.pj, self.k_pair, self.cnt)
@@ -300,6 +305,8 @@ class PorosityFlux:
         m, num, phys = self.model, self.num, self.phys
         nl = m.nl
         nl.ensure(P.x, P.v, P.hsm, P.active)
+        from engine import twophase
+
         twophase.porosity_rate(P.x, P.v, P.vol, P.hsm, P.phase, P.active, P.n, rhs0.H_mix, rhs0.por,
                                num.kernel_id, num.dim, num.kernel_scale, nl.off, nl.nbr, self.w, self.rate)
         if phys.drag_law >= 0:
@@ -321,6 +328,8 @@ class FdPore(OverburdenLoad):
         n = P.n
         if P.p is None:
             P.p = np.zeros((n, phys.nz))
+            from engine import fd_column
+
             fd_column.init_column(P.pb, phys.nz, phys.fd_init, P.p)
         if two_phase:
             P.pbar = column_mean(P.p)
@@ -355,6 +364,8 @@ class FdPore(OverburdenLoad):
         else:
             hn = rhs0.hn
             por_old = por_new = self.zeros
+        from engine import fd_column
+
         fd_column.fd_step(P.p, hn, hn, por_old, por_new, self.c_v, self.E_m, ph.rho_b * rhs0.gn,
                           ph.rho_w * rhs0.gn, rhs0.drained, dt, ph.fd_scheme, ph.fd_theta, self.out)
         if self.two:
