@@ -7,8 +7,8 @@ engine's sources (``source_key``: a new version never loads an older one's kerne
 falls back to a temporary one, with a warning. The package folder is never written to, so an
 installed (read-only, or shared) copy of the engine keeps its compiled kernels per user.
 
-``start_numba()`` sets up Numba's CPU target (its typing and lowering registries) before the
-first kernel of a run is loaded, without scipy.linalg (see its docstring).
+``start_numba()`` lets a run load its cached kernels without Numba's compiler registries (see
+its docstring).
 """
 
 from __future__ import annotations
@@ -71,30 +71,40 @@ def _set_numba_cache_dir() -> None:
 
 _set_numba_cache_dir()
 
-_BLAS = "scipy.linalg.cython_blas"
-
-
 def start_numba() -> None:
-    """Set up Numba's CPU target once, without importing scipy.linalg: the first kernel a
-    process loads (compiled or from the cache) makes Numba import its NumPy implementations,
-    and one of them (``numba.np.arraymath``) imports ``scipy.linalg.cython_blas`` only to learn
-    whether a BLAS exists for the inner product of ``np.convolve`` / ``np.correlate``. That
-    import (scipy.linalg, and NumPy's f2py and testing packages that scipy's array API layer
-    pulls in) was about 0.23 s of CPU of a 1 s process. It is hidden while the registries
-    load, so they take the plain loop for those two functions, which no engine kernel calls
-    (asserted by tests/unit/test_import_boundaries.py); the linear algebra itself (``np.dot``,
-    ``np.linalg``) imports scipy.linalg when a kernel using it is compiled, as before. Called
-    by ``engine.scene.build_scene`` (the first step of every run and inspection); idempotent,
-    and a no-op once Numba has loaded its NumPy implementations another way."""
-    if "numba.np.arraymath" in sys.modules:
-        return
-    hide = _BLAS not in sys.modules
-    if hide:
-        sys.modules[_BLAS] = None  # ``import scipy.linalg.cython_blas`` raises ImportError
-    try:
-        from numba.core.registry import cpu_target
+    """Load cached kernels without Numba's compiler registries. Before it loads a kernel from
+    its on-disk cache, Numba refreshes its CPU target: it imports and registers every typing
+    and lowering implementation it has (its NumPy, CPython, random, typed-container and
+    polynomial modules; ``numba.np.arraymath`` imports scipy.linalg for its BLAS check). Only a
+    compilation uses them; running machine code loaded from the cache needs Numba's runtime
+    (NRT) started. That refresh was 0.15-0.25 s of CPU of a tiny run's 1 s (the process floor,
+    docs/accuracy-vs-cost.md). From the first call on, a cache load starts the runtime and loads
+    the kernel, and the registries are left to the first compilation (a cache miss), which
+    refreshes the target itself before it types anything (``numba.core.compiler``), so what is
+    compiled, and how, is Numba's own. (A kernel whose cached environment names one of those
+    modules imports it as it is unpickled, as before: the entrainment kernels import
+    ``numba.np.arraymath``.)
+    Called by ``engine.scene.build_scene`` (the first step of every run and inspection, so the
+    service's workers and sandbox too); idempotent; a no-op where this Numba's cache loader
+    lacks the parts it uses (then the loads refresh as before)."""
+    from numba.core import caching
 
-        cpu_target.target_context.refresh()
-    finally:
-        if hide and sys.modules.get(_BLAS, 0) is None:
-            del sys.modules[_BLAS]
+    original = caching.Cache.load_overload
+    if getattr(original, "_without_registries", False):
+        return
+    try:
+        from numba.core.runtime import rtsys
+
+        parts = (caching.Cache._load_overload, caching.Cache._guard_against_spurious_io_errors, rtsys.initialize)
+    except (ImportError, AttributeError):
+        return
+    del parts
+
+    def load_overload(self, sig, target_context):
+        rtsys.initialize(target_context)  # what running the loaded machine code needs of the refresh
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+        return None  # the guard swallowed a spurious I/O error: Numba compiles, as its own loader does
+
+    load_overload._without_registries = True
+    caching.Cache.load_overload = load_overload

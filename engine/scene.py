@@ -114,7 +114,7 @@ def build_scene(scn: Scenario, base: Path | str | None, count_only: bool = False
                 particle_limit: tuple[int, str] | None = None) -> Scene:
     """``particle_limit``: (count, name) of a deployment's limit; a spacing whose particle count,
     estimated from the release area, exceeds it is refused before any particle is made."""
-    start_numba()  # before the first kernel (terrain.sample): Numba's registries without scipy.linalg
+    start_numba()  # before the first kernel (terrain.sample): cached kernels load without the compiler registries
     base = Path(base) if base is not None else None
     dim = scn.scenario.dimension
     warnings: list[str] = material_warnings(scn)

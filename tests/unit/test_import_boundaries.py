@@ -97,10 +97,11 @@ def test_a_run_imports_only_what_its_products_need(tmp_path):
     """The process floor (issue 18 item 5): a run with ``report.snapshots = false`` and
     ``quicklook = false`` imports neither the plotting library, nor xarray / h5netcdf / h5py,
     nor the service stack, nor boto3 (which rasterio would import for S3 sessions the engine
-    refuses: ``engine.io.load_rasterio``), nor scipy.linalg (``engine.start_numba``); with the
-    defaults, h5netcdf and Pillow are imported (the snapshots and the quicklook use them) and
-    still not the plotting library (``engine.render`` draws the quicklook). boto3 stays
-    importable afterwards."""
+    refuses: ``engine.io.load_rasterio``); with the defaults, h5netcdf and Pillow are imported
+    (the snapshots and the quicklook use them) and still not the plotting library
+    (``engine.render`` draws the quicklook). boto3 stays importable afterwards. (scipy.linalg
+    is not counted here: the entrainment kernels' cached environment imports
+    ``numba.np.arraymath``, which imports it; the dry runs of the next test do not.)"""
     import subprocess
     import sys
 
@@ -112,7 +113,7 @@ def test_a_run_imports_only_what_its_products_need(tmp_path):
             "d['report'] = {'snapshots': sys.argv[1] == '1', 'quicklook': sys.argv[1] == '1'}\n"
             "api.run(load_scenario(d), None, sys.argv[2])\n"
             "names = ('matplotlib', 'xarray', 'h5netcdf', 'h5py', 'boto3', 'botocore', 'fastapi', 'celery', 'uvicorn',"
-            " 'service', 'worker', 'scipy.linalg', 'PIL')\n"
+            " 'service', 'worker', 'PIL')\n"
             "loaded = sorted(n for n in names if n in sys.modules)\n"
             "try:\n"
             "    import boto3  # noqa: F401\n"
@@ -132,7 +133,7 @@ def test_a_run_imports_only_what_its_products_need(tmp_path):
     assert boto in ("importable", "absent"), boto
     loaded, _, _ = runs["1"]
     assert "PIL" in loaded and "h5netcdf" in loaded and "boto3" not in loaded, loaded
-    assert not {"matplotlib", "scipy.linalg", "xarray", "fastapi", "celery", "uvicorn", "service", "worker"} & set(loaded), loaded
+    assert not {"matplotlib", "xarray", "fastapi", "celery", "uvicorn", "service", "worker"} & set(loaded), loaded
 
 
 RUN_CLI = """
@@ -149,7 +150,8 @@ print(json.dumps([rc, sorted(n for n in names if n in sys.modules)]))
 def test_the_runout_command_imports_only_what_its_products_need(tmp_path):
     """``runout run`` (the console script's ``runout.cli.main``, which also registers the
     service's subcommands) of a dry 2D and a dry 1D scene, in fresh interpreters: without
-    snapshots none of the plotting library, xarray, h5netcdf / h5py, scipy.linalg, the service
+    snapshots none of the plotting library, xarray, h5netcdf / h5py, scipy.linalg (the cached
+    kernels load without Numba's compiler registries: ``engine.start_numba``), the service
     stack (Celery, FastAPI, uvicorn, Redis) or boto3 is imported; with the default products
     only h5netcdf / h5py (snapshots.nc) and Pillow (quicklook.png) are added, still not the
     plotting library. The numerics (Numba) and the rasters (rasterio) are imported in every
@@ -186,14 +188,47 @@ def test_the_runout_command_imports_only_what_its_products_need(tmp_path):
             assert ({"h5netcdf", "h5py"} <= set(loaded)) is snapshots, (name, snapshots, loaded)
 
 
-def test_no_kernel_uses_the_inner_product_numba_starts_without():
-    """``engine.start_numba`` loads Numba's NumPy implementations with scipy.linalg hidden, which
-    changes only the inner product ``np.convolve`` and ``np.correlate`` use (a plain loop
-    instead of BLAS); no engine module calls either, so no kernel's result depends on it."""
-    import re
+START_NUMBA = """
+import copy, json, sys
+import numpy as np
+import engine.scene
+if sys.argv[1] == "stock":
+    engine.scene.start_numba = lambda: None
+from engine import api
+from engine.config import load_scenario
+from engine.warmup import SCENARIOS
+out = {}
+for name in ("1d-two-phase-fd-drag", "2d-one-phase-walls-voellmy-fd"):
+    scene, rec, res, choice = api.simulate_scenario(load_scenario(copy.deepcopy(SCENARIOS[name])))
+    out[name] = [rec.max_depth.tolist(), rec.max_speed.tolist(), rec.rows]
+registries = "numba.np.arraymath" in sys.modules
+from numba import njit
+@njit
+def f(a):  # a compilation after the cached loads: np.sort and np.dot need the registries and BLAS
+    return np.dot(np.sort(a), a)
+print(json.dumps([registries, float(f(np.arange(4.0))), out]))
+"""
 
-    for f in (ROOT / "engine").glob("*.py"):
-        assert not re.search(r"\b(np|numpy)\.(convolve|correlate)\s*\(", f.read_text()), f
+
+def test_cached_kernels_load_without_the_compiler_registries():
+    """``engine.start_numba`` (called by ``build_scene``): a process loads its cached kernels
+    without Numba's compiler registries (``numba.np.arraymath`` not imported by a two-phase FD
+    run and a 2D one-phase FD run between walls), and the peak depth, peak speed and time
+    series are bit-identical to a process whose loads refresh the target as Numba's own loader
+    does; a kernel compiled afterwards (np.sort, np.dot) still compiles and gives the exact
+    14.0 (sorted [0, 1, 2, 3] dotted with itself)."""
+    import json
+    import subprocess
+    import sys
+
+    runs = {}
+    for mode in ("stock", "lazy"):
+        p = subprocess.run([sys.executable, "-c", START_NUMBA, mode], cwd=ROOT, capture_output=True, text=True,
+                           check=True)
+        runs[mode] = json.loads(p.stdout.strip().splitlines()[-1])
+    assert runs["stock"][0] is True and runs["lazy"][0] is False, (runs["stock"][0], runs["lazy"][0])
+    assert runs["lazy"][1] == runs["stock"][1] == 14.0
+    assert runs["lazy"][2] == runs["stock"][2]
 
 
 def test_worker_modules_import_one_way():
