@@ -240,12 +240,8 @@ scn = load_scenario(Path(sys.argv[1])); mark("load_scenario")
 import numba; mark("numba import")
 from engine import api; mark("engine.api import (engine modules, their kernels' dispatchers)")
 import engine
-if hasattr(engine, "start_numba"):
-    engine.start_numba()
-else:  # before engine.start_numba: what the first kernel load sets up
-    from numba.core.registry import cpu_target
-    cpu_target.target_context.refresh()
-mark("Numba's registries (the first kernel load's set-up)")
+engine.start_numba()
+mark("engine.start_numba (the cached kernels' loader)")
 from engine import io, maps
 sp = {}
 def timed(owner, name, label):
