@@ -77,7 +77,7 @@ def start_numba() -> None:
     and lowering implementation it has (its NumPy, CPython, random, typed-container and
     polynomial modules; ``numba.np.arraymath`` imports scipy.linalg for its BLAS check). Only a
     compilation uses them; running machine code loaded from the cache needs Numba's runtime
-    (NRT) started. That refresh was 0.15-0.25 s of CPU of a tiny run's 1 s (the process floor,
+    (NRT) started. That refresh was about 0.25 s of CPU of a tiny run's 1 s (the process floor,
     docs/accuracy-vs-cost.md). From the first call on, a cache load starts the runtime and loads
     the kernel, and the registries are left to the first compilation (a cache miss), which
     refreshes the target itself before it types anything (``numba.core.compiler``), so what is
