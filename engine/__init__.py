@@ -6,6 +6,9 @@ set it, else ``${XDG_CACHE_HOME:-~/.cache}/runout/numba/<key>``, the key a diges
 engine's sources (``source_key``: a new version never loads an older one's kernels); a folder that cannot be written
 falls back to a temporary one, with a warning. The package folder is never written to, so an
 installed (read-only, or shared) copy of the engine keeps its compiled kernels per user.
+
+``start_numba()`` lets a run load its cached kernels without Numba's compiler registries (see
+its docstring).
 """
 
 from __future__ import annotations
@@ -67,3 +70,41 @@ def _set_numba_cache_dir() -> None:
 
 
 _set_numba_cache_dir()
+
+def start_numba() -> None:
+    """Load cached kernels without Numba's compiler registries. Before it loads a kernel from
+    its on-disk cache, Numba refreshes its CPU target: it imports and registers every typing
+    and lowering implementation it has (its NumPy, CPython, random, typed-container and
+    polynomial modules; ``numba.np.arraymath`` imports scipy.linalg for its BLAS check). Only a
+    compilation uses them; running machine code loaded from the cache needs Numba's runtime
+    (NRT) started. That refresh was about 0.25 s of CPU of a tiny run's 1 s (the process floor,
+    docs/accuracy-vs-cost.md). From the first call on, a cache load starts the runtime and loads
+    the kernel, and the registries are left to the first compilation (a cache miss), which
+    refreshes the target itself before it types anything (``numba.core.compiler``), so what is
+    compiled, and how, is Numba's own. (A kernel whose cached environment names one of those
+    modules imports it as it is unpickled, as before: the entrainment kernels import
+    ``numba.np.arraymath``.)
+    Called by ``engine.scene.build_scene`` (the first step of every run and inspection, so the
+    service's workers and sandbox too); idempotent; a no-op where this Numba's cache loader
+    lacks the parts it uses (then the loads refresh as before)."""
+    from numba.core import caching
+
+    original = caching.Cache.load_overload
+    if getattr(original, "_without_registries", False):
+        return
+    try:
+        from numba.core.runtime import rtsys
+
+        parts = (caching.Cache._load_overload, caching.Cache._guard_against_spurious_io_errors, rtsys.initialize)
+    except (ImportError, AttributeError):
+        return
+    del parts
+
+    def load_overload(self, sig, target_context):
+        rtsys.initialize(target_context)  # what running the loaded machine code needs of the refresh
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+        return None  # the guard swallowed a spurious I/O error: Numba compiles, as its own loader does
+
+    load_overload._without_registries = True
+    caching.Cache.load_overload = load_overload
