@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from engine import neighbours
-from engine.kernels import SUPPORT, W
+from engine.kernels import SUPPORT, norm, w_q
 
 ISOLATED = 4.0  # the spacing search radius, in units of max(h_sm, dx)
 NEAREST = {1: 1, 2: 3}  # k: the neighbours of a node on a lattice's straight edge
@@ -44,7 +44,9 @@ NEAREST = {1: 1, 2: 3}  # k: the neighbours of a node on a lattice's straight ed
 @njit(cache=True)
 def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, size, ncx, ncy, out):
     """out_j = max(hsm_j, factor d_j, floor), d_j the distance to the k-th nearest active
-    node (at most ``ISOLATED * max(hsm_j, floor)``). Cell list of cell ``size``."""
+    node (at most ``ISOLATED * max(hsm_j, floor)``). Cell list of cell ``size``. The ring
+    search stops once the k-th nearest so far is nearer than every node not yet seen (the
+    nearest side of the square of cells scanned)."""
     n = x.shape[0]
     best = np.empty(k)
     for i in range(n):
@@ -85,13 +87,78 @@ def grid_lengths(x, hsm, active, k, factor, floor, start, index, xmin, ymin, siz
                     if step == 0:
                         break
                     cx += step
-            reach = ring * size  # every node within this distance has been seen
+            # every node within this distance of node i has been seen: its distance to the
+            # nearest side of the square of cells scanned so far (a side at the cell list's
+            # edge has no node beyond it)
+            reach = np.inf
+            if ix - ring > 0:
+                reach = min(reach, x_i - (xmin + (ix - ring) * size))
+            if ix + ring < ncx - 1:
+                reach = min(reach, xmin + (ix + ring + 1) * size - x_i)
+            if iy - ring > 0:
+                reach = min(reach, y_i - (ymin + (iy - ring) * size))
+            if iy + ring < ncy - 1:
+                reach = min(reach, ymin + (iy + ring + 1) * size - y_i)
             if best[k - 1] <= reach * reach or reach >= rmax or (ring > ncx and ring > ncy):
                 break
             ring += 1
         d = math.sqrt(best[k - 1]) if best[k - 1] < np.inf else rmax
         d = min(d, rmax)
         out[i] = max(hsm[i], factor * d, floor)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _shape(kernel_id, q):
+    """The kernel's unnormalized shape f(q) of eq. 4.14 (``kernels.w_q``), written without
+    branches for the two splines (``max(., 0)`` per piece, zero beyond the support) so that a
+    row of cells vectorizes; the Gaussian through ``w_q``."""
+    if kernel_id == 0:
+        t2 = max(2.0 - q, 0.0)
+        t1 = max(1.0 - q, 0.0)
+        return 0.25 * t2 * t2 * t2 - t1 * t1 * t1
+    elif kernel_id == 1:
+        t3 = max(3.0 - q, 0.0)
+        t2 = max(2.0 - q, 0.0)
+        t1 = max(1.0 - q, 0.0)
+        t3s = t3 * t3
+        t2s = t2 * t2
+        t1s = t1 * t1
+        return t3s * t3s * t3 - 6.0 * t2s * t2s * t2 + 15.0 * t1s * t1s * t1
+    return w_q(kernel_id, q)
+
+
+@njit(cache=True, fastmath=True)
+def _row2(wa, sv, lo, hi, cx_x, dx, ry2, inv_b, nrm, s, kernel_id):
+    """One row of cells lo..hi of one node: wa += w, sv += w s, w = nrm f(|r| / b)
+    (``cx_x``: the x offset of cell 0 from the node). Over slices from 0, so that the loop
+    vectorizes (an index from ``lo`` keeps Numba's negative-index wrap in the loop)."""
+    a = wa[lo:hi + 1]
+    v = sv[lo:hi + 1]
+    base = cx_x + lo * dx
+    for k in range(hi + 1 - lo):
+        rx = base + k * dx
+        w = nrm * _shape(kernel_id, math.sqrt(rx * rx + ry2) * inv_b)
+        a[k] += w
+        v[k] += w * s
+
+
+@njit(cache=True, fastmath=True)
+def _row5(wa, sv, wp, sp, sr, lo, hi, cx_x, dx, ry2, inv_b, nrm, s, p, pr, kernel_id):
+    """``_row2`` with the pore sums: wp += w, sp += w p, sr += w pr."""
+    a = wa[lo:hi + 1]
+    v = sv[lo:hi + 1]
+    c = wp[lo:hi + 1]
+    d = sp[lo:hi + 1]
+    e = sr[lo:hi + 1]
+    base = cx_x + lo * dx
+    for k in range(hi + 1 - lo):
+        rx = base + k * dx
+        w = nrm * _shape(kernel_id, math.sqrt(rx * rx + ry2) * inv_b)
+        a[k] += w
+        v[k] += w * s
+        c[k] += w
+        d[k] += w * p
+        e[k] += w * pr
 
 
 @njit(cache=True)
@@ -105,7 +172,12 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
     the cells the supports cover, not the raster or the flow's bounding box. ``pressures``
     False (every node has ``pore`` set and zero pb and p_rel: a one-phase run without pore
     pressure) adds Wa and Sv only: Wp would equal Wa (the same terms in the same order) and
-    Sp, Sr stay zero, so the caller reads Wa for Wp (``Gridder``)."""
+    Sp, Sr stay zero, so the caller reads Wa for Wp (``Gridder``).
+
+    A row of a node's support visits only the cells of its chord of the support disc, and the
+    kernel is evaluated without branches (``_shape``), so the row loop vectorizes; the sums are
+    those of the plain double loop over the support box to rounding (the same terms in the same
+    order; the cells of the box outside the disc add zero)."""
     ny, nx = Wa.shape
     ntx = mark.shape[1]
     clear_tiles(tiles, n_prev, tile, Wa, Sv, Wp, Sp, Sr)
@@ -117,7 +189,8 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
     for j in range(x.shape[0]):
         if not active[j] or vol[j] <= 0.0:
             continue
-        r = sup * b[j]
+        bj = b[j]
+        r = sup * bj
         xj = x[j, 0]
         yj = x[j, 1]
         cx0 = max(int(math.ceil((xj - r - x0) / dx)), 0)
@@ -136,20 +209,27 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
                     mark[ty, tx] = True
                     tiles[n] = ty * ntx + tx
                     n += 1
+        nrm = vol[j] * norm(kernel_id, bj, dim)
+        inv_b = 1.0 / bj
+        cx_x = x0 - xj
+        s = speed[j]
+        with_p = pressures and pore[j]
         for cy in range(cy0, cy1 + 1):
             ry = 0.0 if dim == 1 else y0 + cy * dy - yj
-            for cx in range(cx0, cx1 + 1):
-                rx = x0 + cx * dx - xj
-                rr = math.sqrt(rx * rx + ry * ry)
-                if rr >= r:
-                    continue
-                w = vol[j] * W(kernel_id, rr, b[j], dim)
-                Wa[cy, cx] += w
-                Sv[cy, cx] += w * speed[j]
-                if pressures and pore[j]:
-                    Wp[cy, cx] += w
-                    Sp[cy, cx] += w * pb[j]
-                    Sr[cy, cx] += w * p_rel[j]
+            ry2 = ry * ry
+            half2 = r * r - ry2
+            if half2 <= 0.0:
+                continue
+            half = math.sqrt(half2)
+            lo = max(int(math.ceil((xj - half - x0) / dx)), cx0)
+            hi = min(int(math.floor((xj + half - x0) / dx)), cx1)
+            if hi < lo:
+                continue
+            if with_p:
+                _row5(Wa[cy], Sv[cy], Wp[cy], Sp[cy], Sr[cy], lo, hi, cx_x, dx, ry2, inv_b, nrm, s, pb[j],
+                      p_rel[j], kernel_id)
+            else:
+                _row2(Wa[cy], Sv[cy], lo, hi, cx_x, dx, ry2, inv_b, nrm, s, kernel_id)
     return n
 
 
