@@ -128,31 +128,22 @@ def _shape(kernel_id, q):
 
 
 @njit(cache=True, fastmath=True)
-def _row2(wa, sv, lo, hi, cx_x, dx, ry2, inv_b, nrm, s, kernel_id):
-    """One row of cells lo..hi of one node: wa += w, sv += w s, w = nrm f(|r| / b)
-    (``cx_x``: the x offset of cell 0 from the node). Over slices from 0, so that the loop
-    vectorizes (an index from ``lo`` keeps Numba's negative-index wrap in the loop)."""
-    a = wa[lo:hi + 1]
-    v = sv[lo:hi + 1]
-    base = cx_x + lo * dx
-    for k in range(hi + 1 - lo):
-        rx = base + k * dx
+def _row2(a, v, rx0, dx, ry2, inv_b, nrm, s, kernel_id):
+    """One row of one node's cells (``a``, ``v``: the row's slices of the sums, from the cell at x
+    offset ``rx0`` from the node): a += w, v += w s, w = nrm f(|r| / b). The slices start at 0,
+    so that the loop vectorizes (no negative-index wrap)."""
+    for k in range(a.shape[0]):
+        rx = rx0 + k * dx
         w = nrm * _shape(kernel_id, math.sqrt(rx * rx + ry2) * inv_b)
         a[k] += w
         v[k] += w * s
 
 
 @njit(cache=True, fastmath=True)
-def _row5(wa, sv, wp, sp, sr, lo, hi, cx_x, dx, ry2, inv_b, nrm, s, p, pr, kernel_id):
-    """``_row2`` with the pore sums: wp += w, sp += w p, sr += w pr."""
-    a = wa[lo:hi + 1]
-    v = sv[lo:hi + 1]
-    c = wp[lo:hi + 1]
-    d = sp[lo:hi + 1]
-    e = sr[lo:hi + 1]
-    base = cx_x + lo * dx
-    for k in range(hi + 1 - lo):
-        rx = base + k * dx
+def _row5(a, v, c, d, e, rx0, dx, ry2, inv_b, nrm, s, p, pr, kernel_id):
+    """``_row2`` with the pore sums: c += w, d += w p, e += w pr."""
+    for k in range(a.shape[0]):
+        rx = rx0 + k * dx
         w = nrm * _shape(kernel_id, math.sqrt(rx * rx + ry2) * inv_b)
         a[k] += w
         v[k] += w * s
@@ -186,6 +177,12 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
         mark[ty, tiles[k] - ty * ntx] = False
     n = 0
     sup = 2.0 if kernel_id == 0 else 3.0
+    inv_dx = 1.0 / dx
+    Wa_f = Wa.reshape(-1)  # C-contiguous: flat views, a row's cells one slice
+    Sv_f = Sv.reshape(-1)
+    Wp_f = Wp.reshape(-1)
+    Sp_f = Sp.reshape(-1)
+    Sr_f = Sr.reshape(-1)
     for j in range(x.shape[0]):
         if not active[j] or vol[j] <= 0.0:
             continue
@@ -211,25 +208,29 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
                     n += 1
         nrm = vol[j] * norm(kernel_id, bj, dim)
         inv_b = 1.0 / bj
-        cx_x = x0 - xj
         s = speed[j]
         with_p = pressures and pore[j]
+        r2 = r * r
+        ux = (xj - x0) * inv_dx  # the node in cell units
         for cy in range(cy0, cy1 + 1):
             ry = 0.0 if dim == 1 else y0 + cy * dy - yj
             ry2 = ry * ry
-            half2 = r * r - ry2
+            half2 = r2 - ry2
             if half2 <= 0.0:
                 continue
-            half = math.sqrt(half2)
-            lo = max(int(math.ceil((xj - half - x0) / dx)), cx0)
-            hi = min(int(math.floor((xj + half - x0) / dx)), cx1)
+            half = math.sqrt(half2) * inv_dx
+            lo = max(int(math.ceil(ux - half)), cx0)
+            hi = min(int(math.floor(ux + half)), cx1)
             if hi < lo:
                 continue
+            o = cy * nx
+            rx0 = x0 + lo * dx - xj
             if with_p:
-                _row5(Wa[cy], Sv[cy], Wp[cy], Sp[cy], Sr[cy], lo, hi, cx_x, dx, ry2, inv_b, nrm, s, pb[j],
+                _row5(Wa_f[o + lo:o + hi + 1], Sv_f[o + lo:o + hi + 1], Wp_f[o + lo:o + hi + 1],
+                      Sp_f[o + lo:o + hi + 1], Sr_f[o + lo:o + hi + 1], rx0, dx, ry2, inv_b, nrm, s, pb[j],
                       p_rel[j], kernel_id)
             else:
-                _row2(Wa[cy], Sv[cy], lo, hi, cx_x, dx, ry2, inv_b, nrm, s, kernel_id)
+                _row2(Wa_f[o + lo:o + hi + 1], Sv_f[o + lo:o + hi + 1], rx0, dx, ry2, inv_b, nrm, s, kernel_id)
     return n
 
 
