@@ -70,7 +70,7 @@ def test_scatter_equals_the_plain_double_loop(kernel_id, dim):
     tiles[:] = np.arange(mark.size)
     nt = gridding.scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, dx, dy, tile, mark,
                           tiles, mark.size, *got, True)
-    for g, r in zip(got, ref):
+    for g, r in zip(got, ref, strict=True):
         assert np.abs(g - r).max() <= 1e-12 * np.abs(r).max()
     # outside the listed tiles every sum is zero, and every cell with weight is in a listed tile
     listed = np.zeros(mark.shape, np.bool_)
