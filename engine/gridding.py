@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from engine import neighbours
-from engine.kernels import SUPPORT, W
+from engine.kernels import SUPPORT, norm, w_q
 
 ISOLATED = 4.0  # the spacing search radius, in units of max(h_sm, dx)
 NEAREST = {1: 1, 2: 3}  # k: the neighbours of a node on a lattice's straight edge
@@ -49,7 +49,8 @@ def grid_lengths(x, hsm, active, group, k, factor, floor, start, index, xmin, ym
     """out_j = max(hsm_j, factor d_j, floor), d_j the distance to the k-th nearest active
     node of the same ``group`` (the phase: a solid node's spacing is its solid neighbours', not
     the fluid nodes that share its place) (at most ``ISOLATED * max(hsm_j, floor)``). Cell list
-    of cell ``size``."""
+    of cell ``size``. The ring search stops once the k-th nearest so far is nearer than every
+    node not yet seen (the nearest side of the square of cells scanned)."""
     n = x.shape[0]
     best = np.empty(k)
     for i in range(n):
@@ -90,13 +91,69 @@ def grid_lengths(x, hsm, active, group, k, factor, floor, start, index, xmin, ym
                     if step == 0:
                         break
                     cx += step
-            reach = ring * size  # every node within this distance has been seen
+            # every node within this distance of node i has been seen: its distance to the
+            # nearest side of the square of cells scanned so far (a side at the cell list's
+            # edge has no node beyond it)
+            reach = np.inf
+            if ix - ring > 0:
+                reach = min(reach, x_i - (xmin + (ix - ring) * size))
+            if ix + ring < ncx - 1:
+                reach = min(reach, xmin + (ix + ring + 1) * size - x_i)
+            if iy - ring > 0:
+                reach = min(reach, y_i - (ymin + (iy - ring) * size))
+            if iy + ring < ncy - 1:
+                reach = min(reach, ymin + (iy + ring + 1) * size - y_i)
             if best[k - 1] <= reach * reach or reach >= rmax or (ring > ncx and ring > ncy):
                 break
             ring += 1
         d = math.sqrt(best[k - 1]) if best[k - 1] < np.inf else rmax
         d = min(d, rmax)
         out[i] = max(hsm[i], factor * d, floor)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _shape(kernel_id, q):
+    """The kernel's unnormalized shape f(q) of eq. 4.14 (``kernels.w_q``), written without
+    branches for the two splines (``max(., 0)`` per piece, zero beyond the support) so that a
+    row of cells vectorizes; the Gaussian through ``w_q``."""
+    if kernel_id == 0:
+        t2 = max(2.0 - q, 0.0)
+        t1 = max(1.0 - q, 0.0)
+        return 0.25 * t2 * t2 * t2 - t1 * t1 * t1
+    elif kernel_id == 1:
+        t3 = max(3.0 - q, 0.0)
+        t2 = max(2.0 - q, 0.0)
+        t1 = max(1.0 - q, 0.0)
+        t3s = t3 * t3
+        t2s = t2 * t2
+        t1s = t1 * t1
+        return t3s * t3s * t3 - 6.0 * t2s * t2s * t2 + 15.0 * t1s * t1s * t1
+    return w_q(kernel_id, q)
+
+
+@njit(cache=True, fastmath=True)
+def _row2(a, v, rx0, dx, ry2, inv_b, nrm, s, kernel_id):
+    """One row of one node's cells (``a``, ``v``: the row's slices of the sums, from the cell at x
+    offset ``rx0`` from the node): a += w, v += w s, w = nrm f(|r| / b). The slices start at 0,
+    so that the loop vectorizes (no negative-index wrap)."""
+    for k in range(a.shape[0]):
+        rx = rx0 + k * dx
+        w = nrm * _shape(kernel_id, math.sqrt(rx * rx + ry2) * inv_b)
+        a[k] += w
+        v[k] += w * s
+
+
+@njit(cache=True, fastmath=True)
+def _row5(a, v, c, d, e, rx0, dx, ry2, inv_b, nrm, s, p, pr, kernel_id):
+    """``_row2`` with the pore sums: c += w, d += w p, e += w pr."""
+    for k in range(a.shape[0]):
+        rx = rx0 + k * dx
+        w = nrm * _shape(kernel_id, math.sqrt(rx * rx + ry2) * inv_b)
+        a[k] += w
+        v[k] += w * s
+        c[k] += w
+        d[k] += w * p
+        e[k] += w * pr
 
 
 @njit(cache=True)
@@ -110,7 +167,12 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
     the cells the supports cover, not the raster or the flow's bounding box. ``pressures``
     False (every node has ``pore`` set and zero pb and p_rel: a one-phase run without pore
     pressure) adds Wa and Sv only: Wp would equal Wa (the same terms in the same order) and
-    Sp, Sr stay zero, so the caller reads Wa for Wp (``Gridder``)."""
+    Sp, Sr stay zero, so the caller reads Wa for Wp (``Gridder``).
+
+    A row of a node's support visits only the cells of its chord of the support disc, and the
+    kernel is evaluated without branches (``_shape``), so the row loop vectorizes; the sums are
+    those of the plain double loop over the support box to rounding (the same terms in the same
+    order; the cells of the box outside the disc add zero)."""
     ny, nx = Wa.shape
     ntx = mark.shape[1]
     clear_tiles(tiles, n_prev, tile, Wa, Sv, Wp, Sp, Sr)
@@ -119,10 +181,17 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
         mark[ty, tiles[k] - ty * ntx] = False
     n = 0
     sup = 2.0 if kernel_id == 0 else 3.0
+    inv_dx = 1.0 / dx
+    Wa_f = Wa.reshape(-1)  # C-contiguous: flat views, a row's cells one slice
+    Sv_f = Sv.reshape(-1)
+    Wp_f = Wp.reshape(-1)
+    Sp_f = Sp.reshape(-1)
+    Sr_f = Sr.reshape(-1)
     for j in range(x.shape[0]):
         if not active[j] or vol[j] <= 0.0:
             continue
-        r = sup * b[j]
+        bj = b[j]
+        r = sup * bj
         xj = x[j, 0]
         yj = x[j, 1]
         cx0 = max(int(math.ceil((xj - r - x0) / dx)), 0)
@@ -141,20 +210,31 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
                     mark[ty, tx] = True
                     tiles[n] = ty * ntx + tx
                     n += 1
+        nrm = vol[j] * norm(kernel_id, bj, dim)
+        inv_b = 1.0 / bj
+        s = speed[j]
+        with_p = pressures and pore[j]
+        r2 = r * r
+        ux = (xj - x0) * inv_dx  # the node in cell units
         for cy in range(cy0, cy1 + 1):
             ry = 0.0 if dim == 1 else y0 + cy * dy - yj
-            for cx in range(cx0, cx1 + 1):
-                rx = x0 + cx * dx - xj
-                rr = math.sqrt(rx * rx + ry * ry)
-                if rr >= r:
-                    continue
-                w = vol[j] * W(kernel_id, rr, b[j], dim)
-                Wa[cy, cx] += w
-                Sv[cy, cx] += w * speed[j]
-                if pressures and pore[j]:
-                    Wp[cy, cx] += w
-                    Sp[cy, cx] += w * pb[j]
-                    Sr[cy, cx] += w * p_rel[j]
+            ry2 = ry * ry
+            half2 = r2 - ry2
+            if half2 <= 0.0:
+                continue
+            half = math.sqrt(half2) * inv_dx
+            lo = max(int(math.ceil(ux - half)), cx0)
+            hi = min(int(math.floor(ux + half)), cx1)
+            if hi < lo:
+                continue
+            o = cy * nx
+            rx0 = x0 + lo * dx - xj
+            if with_p:
+                _row5(Wa_f[o + lo:o + hi + 1], Sv_f[o + lo:o + hi + 1], Wp_f[o + lo:o + hi + 1],
+                      Sp_f[o + lo:o + hi + 1], Sr_f[o + lo:o + hi + 1], rx0, dx, ry2, inv_b, nrm, s, pb[j],
+                      p_rel[j], kernel_id)
+            else:
+                _row2(Wa_f[o + lo:o + hi + 1], Sv_f[o + lo:o + hi + 1], rx0, dx, ry2, inv_b, nrm, s, kernel_id)
     return n
 
 
