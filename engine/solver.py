@@ -359,7 +359,7 @@ def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output
         x0 = P.x  # the arrays swap: the stepper writes the next step over the old state
         P.x, stepper.xn = xn, P.x
         P.v, stepper.vn = vn, P.v
-        inc = Increment(x0=x0, dH=dH)
+        inc = Increment(x0=x0, dH=dH, v0=stepper.vn)  # stepper.vn: the velocities at the step's start
         for sub in steps:
             sub(P, rhs0, inc, dt)
         t += dt

@@ -24,6 +24,7 @@ from engine import fd_column, sph, twophase
 class Increment:
     x0: np.ndarray  # (N, 2) positions at the start of the step
     dH: np.ndarray  # (N,) vertical depth change over the step (continuity)
+    v0: np.ndarray | None = None  # (N, 2) velocities at the start of the step (the drag's forcing)
 
 
 @njit(cache=True)
@@ -108,7 +109,9 @@ class Drag:
                              self.k_tot, self.pj, self.k_pair, self.cnt)
         twophase.drag_fractions(mass, P.active, n, self.k_tot, dt, nl.off, self.pj, self.k_pair, self.cnt, self.F_tot)
         twophase.drag_fmax(P.active, n, self.k_tot, self.F_tot, nl.off, self.pj, self.cnt, self.F_max)
-        twophase.drag_exchange(P.v, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
+        v0 = inc.v0 if inc is not None else None
+        forced = v0 is not None and v0.shape == P.v.shape
+        twophase.drag_exchange(P.v, v0 if forced else P.v, forced, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
                                self.k_pair, self.cnt, self.dv, self.imp)
         P.v += self.dv
         if num.dim == 1:

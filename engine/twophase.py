@@ -303,8 +303,20 @@ def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_exchange(v, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
-    """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check)."""
+def drag_exchange(v, v0, forced, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
+    """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check).
+
+    ``v`` are the velocities after the step's other forces, ``v0`` those at its start. With
+    ``forced`` the other forces' change of the pair's relative velocity over the step,
+    ``dw = w - w0``, is taken as a constant forcing under the drag, and the pair's relative
+    velocity is integrated exactly: ``dw/dt = dw/dt_other - lambda w`` gives
+    ``w(dt) = w0 exp(-x) + dw (1 - exp(-x)) / x`` (``x = lambda dt``), i.e.
+    ``J = K [w0 phi + dw psi]`` with ``phi = (1 - exp(-x)) / lambda`` and
+    ``psi = (dt - phi) / x``. So a phase held back by its basal friction drifts from the other at
+    the closed-form rate ``a tau`` (``a`` the friction's relative deceleration, ``tau = 1/lambda``)
+    for any dt, not ``a dt exp(-x) / (1 - exp(-x))`` (the drag applied after the forces: no drift
+    at all once dt >> tau). Without ``forced`` (``v0`` unused) ``J = K w phi``: the relaxation
+    of the relative velocity ``w`` alone."""
     for i in prange(nreal):
         dv[i, 0] = 0.0
         dv[i, 1] = 0.0
@@ -322,14 +334,28 @@ def drag_exchange(v, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pa
             k_ij = k_pair[k]
             lam_ij = li + k_tot[j] / mass[j]
             z = lam_ij * dt
-            phi = (1.0 - math.exp(-z)) / lam_ij if z > 1e-12 else dt
+            if z > 1e-12:
+                phi = -math.expm1(-z) / lam_ij
+                psi = (dt - phi) / z
+            else:
+                phi = dt
+                psi = 0.5 * dt
             # symmetric limiter: no pair moves its nodes past each other (the pair's
             # impulse is scaled by 1 / max(1, Fmax_i, Fmax_j); 1 in uniform interiors)
             ff = max(F_max[i], F_max[j])
             if ff > 1.0:
                 phi /= ff
-            jx += k_ij * (v[j, 0] - v[i, 0]) * phi
-            jy += k_ij * (v[j, 1] - v[i, 1]) * phi
+                psi /= ff
+            wx = v[j, 0] - v[i, 0]
+            wy = v[j, 1] - v[i, 1]
+            if forced:
+                w0x = v0[j, 0] - v0[i, 0]
+                w0y = v0[j, 1] - v0[i, 1]
+                jx += k_ij * (w0x * phi + (wx - w0x) * psi)
+                jy += k_ij * (w0y * phi + (wy - w0y) * psi)
+            else:
+                jx += k_ij * wx * phi
+                jy += k_ij * wy * phi
         impulse[i, 0] = jx
         impulse[i, 1] = jy
         dv[i, 0] = jx / mass[i]
