@@ -87,6 +87,7 @@ class Drag:
         self.F_max = np.zeros(n)
         self.dv = np.zeros((n, 2))
         self.imp = np.zeros((n, 2))
+        self.G = np.zeros((n, 2, 2))  # own-phase velocity gradients (the pairs' local relative velocity)
         self.cap = -1
         self.last_impulse = 0.0
 
@@ -111,7 +112,9 @@ class Drag:
         twophase.drag_fmax(P.active, n, self.k_tot, self.F_tot, nl.off, self.pj, self.cnt, self.F_max)
         v0 = inc.v0 if inc is not None else None
         forced = v0 is not None and v0.shape == P.v.shape
-        twophase.drag_exchange(P.v, v0 if forced else P.v, forced, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
+        twophase.velocity_gradient(P.x, P.v, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim, nl.off, nl.nbr,
+                                   self.G)
+        twophase.drag_exchange(P.x, P.v, v0 if forced else P.v, forced, self.G, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
                                self.k_pair, self.cnt, self.dv, self.imp)
         P.v += self.dv
         if num.dim == 1:

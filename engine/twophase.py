@@ -303,7 +303,70 @@ def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_exchange(v, v0, forced, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
+def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G):
+    """G[i] = the own-phase velocity gradient at node i, ``G[i, a, b] = d v_a / d x_b``, by the
+    kernel-weighted least squares ``G = B M^-1`` with ``M = sum_j w_ij d_ij d_ij^T``,
+    ``B = sum_j w_ij (v_j - v_i) d_ij^T``, ``d_ij = x_j - x_i``, ``w_ij = -W'(r)/r`` over the
+    own phase's real neighbours within the support: exact for a linear velocity field,
+    also one-sided at a front or a wall (ghosts excluded); 0 with fewer neighbours than the
+    dimension needs. 1D: only ``G[i, 0, 0]``."""
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        G[i, 0, 0] = 0.0
+        G[i, 0, 1] = 0.0
+        G[i, 1, 0] = 0.0
+        G[i, 1, 1] = 0.0
+        if not active[i]:
+            continue
+        mxx = 0.0
+        mxy = 0.0
+        myy = 0.0
+        bxx = 0.0
+        bxy = 0.0
+        byx = 0.0
+        byy = 0.0
+        for k in range(off[i], off[i + 1]):
+            j = nbr[k]
+            if j >= nreal or phase[j] != phase[i] or not active[j]:
+                continue
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            r2 = dx * dx + dy * dy
+            hsm_ij = 0.5 * (hsm[i] + hsm[j])
+            if r2 >= (sup * hsm_ij) ** 2 or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            _, dw = W_dW(kernel_id, r, hsm_ij, dim)
+            w = -dw / r
+            if w <= 0.0:
+                continue
+            dvx = v[j, 0] - v[i, 0]
+            dvy = v[j, 1] - v[i, 1]
+            mxx += w * dx * dx
+            mxy += w * dx * dy
+            myy += w * dy * dy
+            bxx += w * dvx * dx
+            bxy += w * dvx * dy
+            byx += w * dvy * dx
+            byy += w * dvy * dy
+        if dim == 1:
+            if mxx > 0.0:
+                G[i, 0, 0] = bxx / mxx
+            continue
+        det = mxx * myy - mxy * mxy
+        if not det > 1e-12 * (mxx * myy + 1e-300):
+            continue
+        ixx = myy / det
+        ixy = -mxy / det
+        iyy = mxx / det
+        G[i, 0, 0] = bxx * ixx + bxy * ixy
+        G[i, 0, 1] = bxx * ixy + bxy * iyy
+        G[i, 1, 0] = byx * ixx + byy * ixy
+        G[i, 1, 1] = byx * ixy + byy * iyy
+
+
+@njit(parallel=True, fastmath=False, cache=True)
+def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check).
 
     ``v`` are the velocities after the step's other forces, ``v0`` those at its start. With
@@ -316,7 +379,16 @@ def drag_exchange(v, v0, forced, mass, active, nreal, k_tot, F_tot, F_max, dt, o
     the closed-form rate ``a tau`` (``a`` the friction's relative deceleration, ``tau = 1/lambda``)
     for any dt, not ``a dt exp(-x) / (1 - exp(-x))`` (the drag applied after the forces: no drift
     at all once dt >> tau). Without ``forced`` (``v0`` unused) ``J = K w phi``: the relaxation
-    of the relative velocity ``w`` alone."""
+    of the relative velocity ``w`` alone.
+
+    The pair's relative velocity is the local one, ``w_ij = v_j - v_i - Gbar_ij (x_j - x_i)``
+    with ``Gbar_ij`` the mean of the two nodes' own-phase velocity gradients
+    (``velocity_gradient``): the mean of ``v_w - v_s`` at x_i and at x_j, each phase's velocity
+    carried to the other node linearly. ``v_j - v_i`` alone also holds the flow's own velocity
+    difference over the pair's distance, and a stiff drag relaxing it averages each phase's
+    velocity over the kernel at every step: a viscosity that held a locked, frictionless
+    two-phase dam break 30 % behind Ritter's front. ``w_ji = -w_ij``: the exchange stays
+    equal and opposite. Pass ``G = 0`` for the uncorrected difference."""
     for i in prange(nreal):
         dv[i, 0] = 0.0
         dv[i, 1] = 0.0
@@ -346,11 +418,16 @@ def drag_exchange(v, v0, forced, mass, active, nreal, k_tot, F_tot, F_max, dt, o
             if ff > 1.0:
                 phi /= ff
                 psi /= ff
-            wx = v[j, 0] - v[i, 0]
-            wy = v[j, 1] - v[i, 1]
+            # the flow's own velocity difference over the pair's distance, not relaxed
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            ox = 0.5 * ((G[i, 0, 0] + G[j, 0, 0]) * dx + (G[i, 0, 1] + G[j, 0, 1]) * dy)
+            oy = 0.5 * ((G[i, 1, 0] + G[j, 1, 0]) * dx + (G[i, 1, 1] + G[j, 1, 1]) * dy)
+            wx = v[j, 0] - v[i, 0] - ox
+            wy = v[j, 1] - v[i, 1] - oy
             if forced:
-                w0x = v0[j, 0] - v0[i, 0]
-                w0y = v0[j, 1] - v0[i, 1]
+                w0x = v0[j, 0] - v0[i, 0] - ox
+                w0y = v0[j, 1] - v0[i, 1] - oy
                 jx += k_ij * (w0x * phi + (wx - w0x) * psi)
                 jy += k_ij * (w0y * phi + (wy - w0y) * psi)
             else:
