@@ -22,8 +22,13 @@ pairwise between a solid node i and a fluid node j with the coupling
 ``K_ij = C(n_ij) h_ij A_i A_j W_ij`` (A = node plan area), exactly integrated over dt with
 the shared-inertia exponential (``K_ij`` carries the kernel's lattice normalization)::
 
-    J_ij = K_ij (v_j - v_i) (1 - exp(-lambda_ij dt)) / lambda_ij,
-    lambda_ij = K_i / m_i + K_j / m_j,  K_i = sum_j K_ij
+    J_ij = K_ij [w0_ij phi + (w_ij - w0_ij) psi],  phi = (1 - exp(-x)) / lambda_ij,  psi = (dt - phi) / x,
+    x = lambda_ij dt,  lambda_ij = K_i / m_i + K_j / m_j,  K_i = sum_j K_ij
+
+with ``w_ij = v_j - v_i - Gbar_ij (x_j - x_i)`` the pair's local relative velocity (the flow's
+own velocity gradient over the pair's distance taken out) after the step's other forces and
+``w0_ij`` the same at the step's start (``drag_exchange``: those forces as a constant forcing
+under the drag, integrated exactly)
 
 ``J_ij`` acts on i and ``-J_ij`` on j, so momentum is exchanged equal and opposite to
 round-off; where a node's partners differ (edges, fronts) the pair's impulse is scaled by
