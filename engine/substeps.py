@@ -112,8 +112,12 @@ class Drag:
         twophase.drag_fmax(P.active, n, self.k_tot, self.F_tot, nl.off, self.pj, self.cnt, self.F_max)
         v0 = inc.v0 if inc is not None else None
         forced = v0 is not None and v0.shape == P.v.shape
-        twophase.velocity_gradient(P.x, P.v, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim, nl.off, nl.nbr,
-                                   self.G)
+        if num.dim == 1:
+            # the pairs' local relative velocity (1D only: in 2D the least-squares gradient of a
+            # narrow flume's few nodes across is ill-conditioned and the offset destabilised a
+            # two-phase run; there G stays 0, the plain pairwise difference)
+            twophase.velocity_gradient(P.x, P.v, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim, nl.off,
+                                       nl.nbr, self.G)
         twophase.drag_exchange(P.x, P.v, v0 if forced else P.v, forced, self.G, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
                                self.k_pair, self.cnt, self.dv, self.imp)
         P.v += self.dv

@@ -393,7 +393,7 @@ def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max,
     difference over the pair's distance, and a stiff drag relaxing it averages each phase's
     velocity over the kernel at every step: a viscosity that held a locked, frictionless
     two-phase dam break 30 % behind Ritter's front. ``w_ji = -w_ij``: the exchange stays
-    equal and opposite. Pass ``G = 0`` for the uncorrected difference."""
+    equal and opposite. Pass ``G = 0`` for the uncorrected difference (``substeps.Drag`` does in 2D)."""
     for i in prange(nreal):
         dv[i, 0] = 0.0
         dv[i, 1] = 0.0
