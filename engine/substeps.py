@@ -27,6 +27,7 @@ from engine import sph
 class Increment:
     x0: np.ndarray  # (N, 2) positions at the start of the step
     dH: np.ndarray  # (N,) vertical depth change over the step (continuity)
+    v0: np.ndarray | None = None  # (N, 2) velocities at the start of the step (the drag's forcing)
 
 
 @njit(cache=True)
@@ -89,6 +90,7 @@ class Drag:
         self.F_max = np.zeros(n)
         self.dv = np.zeros((n, 2))
         self.imp = np.zeros((n, 2))
+        self.G = np.zeros((n, 2, 2))  # own-phase velocity gradients (the pairs' local relative velocity)
         self.cap = -1
         self.last_impulse = 0.0
 
@@ -113,7 +115,15 @@ class Drag:
                              self.k_tot, self.pj, self.k_pair, self.cnt)
         twophase.drag_fractions(mass, P.active, n, self.k_tot, dt, nl.off, self.pj, self.k_pair, self.cnt, self.F_tot)
         twophase.drag_fmax(P.active, n, self.k_tot, self.F_tot, nl.off, self.pj, self.cnt, self.F_max)
-        twophase.drag_exchange(P.v, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
+        v0 = inc.v0 if inc is not None else None
+        forced = v0 is not None and v0.shape == P.v.shape
+        if num.dim == 1:
+            # the pairs' local relative velocity (1D only: in 2D the least-squares gradient of a
+            # narrow flume's few nodes across is ill-conditioned and the offset destabilised a
+            # two-phase run; there G stays 0, the plain pairwise difference)
+            twophase.velocity_gradient(P.x, P.v, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim, nl.off,
+                                       nl.nbr, self.G)
+        twophase.drag_exchange(P.x, P.v, v0 if forced else P.v, forced, self.G, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
                                self.k_pair, self.cnt, self.dv, self.imp)
         P.v += self.dv
         if num.dim == 1:

@@ -22,8 +22,13 @@ pairwise between a solid node i and a fluid node j with the coupling
 ``K_ij = C(n_ij) h_ij A_i A_j W_ij`` (A = node plan area), exactly integrated over dt with
 the shared-inertia exponential (``K_ij`` carries the kernel's lattice normalization)::
 
-    J_ij = K_ij (v_j - v_i) (1 - exp(-lambda_ij dt)) / lambda_ij,
-    lambda_ij = K_i / m_i + K_j / m_j,  K_i = sum_j K_ij
+    J_ij = K_ij [w0_ij phi + (w_ij - w0_ij) psi],  phi = (1 - exp(-x)) / lambda_ij,  psi = (dt - phi) / x,
+    x = lambda_ij dt,  lambda_ij = K_i / m_i + K_j / m_j,  K_i = sum_j K_ij
+
+with ``w_ij = v_j - v_i - Gbar_ij (x_j - x_i)`` the pair's local relative velocity (the flow's
+own velocity gradient over the pair's distance taken out) after the step's other forces and
+``w0_ij`` the same at the step's start (``drag_exchange``: those forces as a constant forcing
+under the drag, integrated exactly)
 
 ``J_ij`` acts on i and ``-J_ij`` on j, so momentum is exchanged equal and opposite to
 round-off; where a node's partners differ (edges, fronts) the pair's impulse is scaled by
@@ -303,8 +308,92 @@ def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
 
 
 @njit(parallel=True, fastmath=False, cache=True)
-def drag_exchange(v, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
-    """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check)."""
+def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G):
+    """G[i] = the own-phase velocity gradient at node i, ``G[i, a, b] = d v_a / d x_b``, by the
+    kernel-weighted least squares ``G = B M^-1`` with ``M = sum_j w_ij d_ij d_ij^T``,
+    ``B = sum_j w_ij (v_j - v_i) d_ij^T``, ``d_ij = x_j - x_i``, ``w_ij = -W'(r)/r`` over the
+    own phase's real neighbours within the support: exact for a linear velocity field,
+    also one-sided at a front or a wall (ghosts excluded); 0 with fewer neighbours than the
+    dimension needs. 1D: only ``G[i, 0, 0]``."""
+    sup = support(kernel_id)
+    for i in prange(nreal):
+        G[i, 0, 0] = 0.0
+        G[i, 0, 1] = 0.0
+        G[i, 1, 0] = 0.0
+        G[i, 1, 1] = 0.0
+        if not active[i]:
+            continue
+        mxx = 0.0
+        mxy = 0.0
+        myy = 0.0
+        bxx = 0.0
+        bxy = 0.0
+        byx = 0.0
+        byy = 0.0
+        for k in range(off[i], off[i + 1]):
+            j = nbr[k]
+            if j >= nreal or phase[j] != phase[i] or not active[j]:
+                continue
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            r2 = dx * dx + dy * dy
+            hsm_ij = 0.5 * (hsm[i] + hsm[j])
+            if r2 >= (sup * hsm_ij) ** 2 or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            _, dw = W_dW(kernel_id, r, hsm_ij, dim)
+            w = -dw / r
+            if w <= 0.0:
+                continue
+            dvx = v[j, 0] - v[i, 0]
+            dvy = v[j, 1] - v[i, 1]
+            mxx += w * dx * dx
+            mxy += w * dx * dy
+            myy += w * dy * dy
+            bxx += w * dvx * dx
+            bxy += w * dvx * dy
+            byx += w * dvy * dx
+            byy += w * dvy * dy
+        if dim == 1:
+            if mxx > 0.0:
+                G[i, 0, 0] = bxx / mxx
+            continue
+        det = mxx * myy - mxy * mxy
+        if not det > 1e-12 * (mxx * myy + 1e-300):
+            continue
+        ixx = myy / det
+        ixy = -mxy / det
+        iyy = mxx / det
+        G[i, 0, 0] = bxx * ixx + bxy * ixy
+        G[i, 0, 1] = bxx * ixy + bxy * iyy
+        G[i, 1, 0] = byx * ixx + byy * ixy
+        G[i, 1, 1] = byx * ixy + byy * iyy
+
+
+@njit(parallel=True, fastmath=False, cache=True)
+def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
+    """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check).
+
+    ``v`` are the velocities after the step's other forces, ``v0`` those at its start. With
+    ``forced`` the other forces' change of the pair's relative velocity over the step,
+    ``dw = w - w0``, is taken as a constant forcing under the drag, and the pair's relative
+    velocity is integrated exactly: ``dw/dt = dw/dt_other - lambda w`` gives
+    ``w(dt) = w0 exp(-x) + dw (1 - exp(-x)) / x`` (``x = lambda dt``), i.e.
+    ``J = K [w0 phi + dw psi]`` with ``phi = (1 - exp(-x)) / lambda`` and
+    ``psi = (dt - phi) / x``. So a phase held back by its basal friction drifts from the other at
+    the closed-form rate ``a tau`` (``a`` the friction's relative deceleration, ``tau = 1/lambda``)
+    for any dt, not ``a dt exp(-x) / (1 - exp(-x))`` (the drag applied after the forces: no drift
+    at all once dt >> tau). Without ``forced`` (``v0`` unused) ``J = K w phi``: the relaxation
+    of the relative velocity ``w`` alone.
+
+    The pair's relative velocity is the local one, ``w_ij = v_j - v_i - Gbar_ij (x_j - x_i)``
+    with ``Gbar_ij`` the mean of the two nodes' own-phase velocity gradients
+    (``velocity_gradient``): the mean of ``v_w - v_s`` at x_i and at x_j, each phase's velocity
+    carried to the other node linearly. ``v_j - v_i`` alone also holds the flow's own velocity
+    difference over the pair's distance, and a stiff drag relaxing it averages each phase's
+    velocity over the kernel at every step: a viscosity that held a locked, frictionless
+    two-phase dam break 30 % behind Ritter's front. ``w_ji = -w_ij``: the exchange stays
+    equal and opposite. Pass ``G = 0`` for the uncorrected difference (``substeps.Drag`` does in 2D)."""
     for i in prange(nreal):
         dv[i, 0] = 0.0
         dv[i, 1] = 0.0
@@ -322,14 +411,33 @@ def drag_exchange(v, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pa
             k_ij = k_pair[k]
             lam_ij = li + k_tot[j] / mass[j]
             z = lam_ij * dt
-            phi = (1.0 - math.exp(-z)) / lam_ij if z > 1e-12 else dt
+            if z > 1e-12:
+                phi = -math.expm1(-z) / lam_ij
+                psi = (dt - phi) / z
+            else:
+                phi = dt
+                psi = 0.5 * dt
             # symmetric limiter: no pair moves its nodes past each other (the pair's
             # impulse is scaled by 1 / max(1, Fmax_i, Fmax_j); 1 in uniform interiors)
             ff = max(F_max[i], F_max[j])
             if ff > 1.0:
                 phi /= ff
-            jx += k_ij * (v[j, 0] - v[i, 0]) * phi
-            jy += k_ij * (v[j, 1] - v[i, 1]) * phi
+                psi /= ff
+            # the flow's own velocity difference over the pair's distance, not relaxed
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            ox = 0.5 * ((G[i, 0, 0] + G[j, 0, 0]) * dx + (G[i, 0, 1] + G[j, 0, 1]) * dy)
+            oy = 0.5 * ((G[i, 1, 0] + G[j, 1, 0]) * dx + (G[i, 1, 1] + G[j, 1, 1]) * dy)
+            wx = v[j, 0] - v[i, 0] - ox
+            wy = v[j, 1] - v[i, 1] - oy
+            if forced:
+                w0x = v0[j, 0] - v0[i, 0] - ox
+                w0y = v0[j, 1] - v0[i, 1] - oy
+                jx += k_ij * (w0x * phi + (wx - w0x) * psi)
+                jy += k_ij * (w0y * phi + (wy - w0y) * psi)
+            else:
+                jx += k_ij * wx * phi
+                jy += k_ij * wy * phi
         impulse[i, 0] = jx
         impulse[i, 1] = jy
         dv[i, 0] = jx / mass[i]
