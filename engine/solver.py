@@ -88,7 +88,6 @@ class Numerics:
     time_step: str = "thesis"  # thesis (eq. 4.76) | lagrangian
     stop_rule: str = "energy_and_front"  # energy_and_front | energy_and_moving | energy | energy_and_reach | energy_and_front
     stop_length: float = 1.0  # energy_and_reach: the reach below which a creeping tail is at rest (m; the DTM cell)
-    stop_window: int = 5  # energy_and_front: output intervals over which the footprint must not grow
     neighbour_skin: float = 0.2  # Verlet skin as a fraction of the kernel support
     threads: int | None = None  # Numba threads (None: threads_for)
 
@@ -234,11 +233,12 @@ class Observer:
         self.history: list = []
         self.last_t = None
         self.ke = 0.0
-        # energy_and_front: the footprint's cell count (``on_output.footprint_cells()``) at each
-        # output time, and the output time it last grew at
+        # energy_and_front: the footprint's cell count (``on_output.footprint_cells()``), read at
+        # each output time and at every step once the energy is under its threshold, and the
+        # simulated time it last grew at
         self.footprint = getattr(on_output, "footprint_cells", None)
         self.n_foot = -1
-        self.grew_at = 0  # output index of the last growth
+        self.t_grew = 0.0
 
     def _emit(self, P, rhs, t, ke):
         self.history.append({"t": t, "ke": ke})
@@ -246,16 +246,26 @@ class Observer:
         if self.on_output is not None:
             self.on_output(_snapshot(P, rhs, t, ke))
         if self.footprint is not None:
-            n = int(self.footprint())
-            if n > self.n_foot:
-                self.n_foot, self.grew_at = n, len(self.history) - 1
+            self._watch_footprint(t)
 
-    def _front_still(self) -> bool:
-        """energy_and_front: the footprint has not grown over the last ``stop_window`` outputs
-        (without a footprint to watch, the energy alone)."""
+    def _watch_footprint(self, t: float) -> None:
+        n = int(self.footprint())
+        if n > self.n_foot:
+            self.n_foot, self.t_grew = n, t
+
+    def _front_still(self, P, rhs, t: float) -> bool:
+        """energy_and_front, checked at every step once the energy is under its threshold: the
+        footprint has not grown for as long as the fastest 1 % of the volume takes to move one
+        cell (``stop_length``) at its current speed, or that tail cannot move a cell before
+        end_time. The window is simulated time set by the flow, not a count of output
+        intervals (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy alone."""
         if self.footprint is None:
             return True
-        return len(self.history) - 1 - self.grew_at >= self.num.stop_window
+        self._watch_footprint(t)
+        v = tail_speed(rhs.speed, P.vol, P.active)
+        if v * (self.end - t) < self.num.stop_length:
+            return True
+        return (t - self.t_grew) * v >= self.num.stop_length
 
     def _crept(self, P, rhs, t, ke) -> bool:
         """energy_and_reach: the tail still moving cannot move a cell (``stop_length``) any more."""
@@ -292,7 +302,7 @@ class Observer:
             reason = "all_left"
         elif num.stop_ke_fraction > 0 and self.peak_ke > 0 and ke < num.stop_ke_fraction * self.peak_ke \
                 and t > 2 * self.dt_out and (num.stop_rule == "energy"
-                                             or (num.stop_rule == "energy_and_front" and self._front_still())
+                                             or (num.stop_rule == "energy_and_front" and self._front_still(P, rhs, t))
                                              or (num.stop_rule in ("energy_and_moving", "energy_and_reach")
                                                  and moving < 0.01 * total)
                                              or (num.stop_rule == "energy_and_reach" and self._crept(P, rhs, t, ke))):

@@ -40,14 +40,17 @@ def test_tail_speed_is_reached_by_one_percent_of_the_volume():
     assert tail_speed(speed, vol, act) == 2.0
 
 
-def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_until: float | None = None):
+def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_until: float | None = None,
+         dt_out: float = 1.0, v_creep: float = 0.3, foot: list | None = None):
     """A flow of 100 equal nodes at 10 m/s until t = 2 s, then 2 % of the volume creeping at
     v(t) = exp(-(t - 2) / (2 tau)) m/s and the rest at rest: below 1 % of the peak energy from
-    t = 2 s, the creeping 2 % over the 1 % of energy_and_moving. The time the rule stops at."""
+    t = 2 s, the creeping 2 % over the 1 % of energy_and_moving (at ``v_creep`` where tau = 0).
+    ``grows_until``: a footprint of one more cell every second until then. The time the rule
+    stops at; ``foot`` gets the footprint then."""
     n = 100
     num = Numerics(dim=2, stop_rule=rule, stop_length=cell)
-    obs = Observer(SimpleNamespace(rho=1000.0, pore_model="none", fd_porosity=False), num, end, 1.0, None)
-    if grows_until is not None:  # a footprint of one more cell at every output time until then
+    obs = Observer(SimpleNamespace(rho=1000.0, pore_model="none", fd_porosity=False), num, end, dt_out, None)
+    if grows_until is not None:
         obs.footprint = lambda: int(min(t, grows_until))
     P = SimpleNamespace(vol=np.ones(n), active=np.ones(n, np.bool_), phase=None)
     rhs = SimpleNamespace(a=np.zeros((n, 2)), H=np.ones(n), speed=np.zeros(n))
@@ -57,8 +60,10 @@ def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_un
             rhs.speed[:] = 10.0
         else:
             rhs.speed[:] = 0.0
-            rhs.speed[:2] = math.exp(-(t - 2.0) / (2 * tau)) if tau > 0 else 0.3
+            rhs.speed[:2] = math.exp(-(t - 2.0) / (2 * tau)) if tau > 0 else v_creep
         if obs(P, rhs, t, k) is not None:
+            if foot is not None and grows_until is not None:
+                foot.append(obs.footprint())
             return t if t < end else None
         t = round(t + dt, 9)
     return None
@@ -85,12 +90,34 @@ def test_a_tail_that_keeps_moving_holds_the_run_open():
 
 
 def test_the_front_rule_waits_for_the_footprint_to_stop_growing():
-    """The tail creeps at a steady 0.3 m/s (2 % of the volume: energy_and_moving never stops)
-    while the footprint grows until t = 20 s: energy_and_front stops 5 output intervals of 1 s
-    after the last growth, at 25 s; a tail creeping inside a footprint that stopped growing at
-    t = 2 s (the flow's end) stops it at 7 s."""
+    """The tail (2 % of the volume, energy_and_moving never stops) creeps at a steady 0.3 m/s
+    while the footprint grows until t = 20 s: energy_and_front stops once the footprint has not
+    grown for the time that tail takes to move one 5 m cell, 5 / 0.3 = 16.7 s after the last
+    growth (36.7 s, within one 0.25 s step); inside a footprint that stopped growing at t = 2 s
+    (the flow's end), at 18.7 s."""
     t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=20.0)
-    assert t is not None and 24.0 <= t <= 26.0
+    assert t is not None and 20.0 + 5.0 / 0.3 <= t <= 20.0 + 5.0 / 0.3 + 0.25
     t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=2.0)
-    assert t is not None and 6.0 <= t <= 8.0
+    assert t is not None and 2.0 + 5.0 / 0.3 <= t <= 2.0 + 5.0 / 0.3 + 0.25
     assert _run("energy_and_moving", tau=0.0, end=100.0, grows_until=20.0) is None
+
+
+@pytest.mark.parametrize("dt_out", [1.0, 2.0])
+def test_the_front_rule_stops_when_the_footprint_stops_whatever_the_output_interval(dt_out):
+    """The footprint stops growing at t = 2 s while 2 % of the volume moves on inside it at
+    2 m/s (over the energy threshold's 1 % of the volume but under 1 % of the peak energy): the
+    run stops one cell's travel at that speed later, 2 + 5 / 2 = 4.5 s (within one 0.25 s
+    step), at output intervals of 1 s and 2 s alike (the rule of 5 output intervals stopped
+    at 7 s and 12 s), with the footprint of a run to end_time."""
+    foot: list = []
+    t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=2.0, dt_out=dt_out, v_creep=2.0, foot=foot)
+    assert t is not None and 4.5 <= t <= 4.75
+    assert foot == [2]  # the footprint the long run ends with (it stopped growing at 2 s)
+
+
+def test_a_creeping_tail_that_cannot_move_a_cell_before_end_time_does_not_hold_the_front_rule():
+    """A tail at a steady 0.3 m/s, end_time 100 s, the footprint (artificially) growing until
+    t = 90 s: the tail moves 0.3 x (100 - t) < 5 m, less than a cell, once t > 100 - 16.7 =
+    83.3 s, and the run stops at the first step after that (83.5 s), growth or not."""
+    t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=90.0)
+    assert t is not None and 100.0 - 5.0 / 0.3 < t <= 100.0 - 5.0 / 0.3 + 0.25
