@@ -9,8 +9,9 @@ interval 5 s, end_time 400 s) with the overrides given (``scenario.end_time=400`
 ``numerics.stop_ke_fraction=0`` for the long run), and its runout (summary.json's
 ``runout_m``), simulated time, steps, stop reason and footprint (cells whose peak depth
 exceeded ``report.front_threshold``), with the machine, the thread count and the load.
-``table``: the runs merged, each default run against the long run of its scene (runout and
-footprint relative change).
+``table``: the runs merged, each run against the long run of its scene at the same output
+interval (runout and footprint relative change; the output times cap the step, so runs at
+different output intervals are different flows).
 """
 
 from __future__ import annotations
@@ -66,10 +67,10 @@ def table(out: str, runs: list[str], note: str) -> dict:
     rs = [json.loads(Path(r).read_text()) for r in runs]
     for r in rs:
         r["scene"] = Path(r["scene"]).stem
-    longs = {r["scene"]: r for r in rs if "numerics.stop_ke_fraction=0" in r["overrides"]}
+    longs = {(r["scene"], r["output_interval"]): r for r in rs if "numerics.stop_ke_fraction=0" in r["overrides"]}
     rows = []
     for r in rs:
-        ref = longs.get(r["scene"])
+        ref = longs.get((r["scene"], r["output_interval"]))
         if ref is not None and r is not ref:
             r = dict(r, runout_vs_long=r["runout_m"] / ref["runout_m"] - 1,
                      footprint_vs_long=r["footprint_cells"] / ref["footprint_cells"] - 1)
