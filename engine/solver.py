@@ -87,7 +87,7 @@ class Numerics:
     kernel_scale: float = 1.0  # 1 / (lattice sum of the kernel at the initial spacing)
     time_step: str = "thesis"  # thesis (eq. 4.76) | lagrangian
     stop_rule: str = "energy_and_front"  # energy_and_front | energy_and_moving | energy | energy_and_reach | energy_and_front
-    stop_length: float = 1.0  # energy_and_reach: the reach below which a creeping tail is at rest (m; the DTM cell)
+    stop_length: float = 1.0  # energy_and_reach / energy_and_front: one DTM cell (m): the reach below which a creeping tail is at rest, the tail's travel that sets the front rule's window
     neighbour_skin: float = 0.2  # Verlet skin as a fraction of the kernel support
     threads: int | None = None  # Numba threads (None: threads_for)
 
