@@ -14,7 +14,7 @@ farther apart than their capped smoothing lengths reach. Checked:
 * the footprint area changes by less than 5 % between the DTM's cell (0.5 m) and half of it,
   the nodes being the same (``numerics.spacing`` fixed, the plane exact at both cells);
 * the peak rasters are maxima over every time step: one scene at output intervals of 4 s and
-  0.25 s gives the same ``max_depth`` within 1 % and ``max_speed`` within 5 % of their largest
+  0.25 s, both run to end_time, gives the same ``max_depth`` within 1 % and ``max_speed`` within 5 % of their largest
   value (the two runs' time steps differ, as each is cut at its output times), where the
   maxima over the output times alone differ by more than 20 %.
 """
@@ -33,12 +33,14 @@ from engine.outputs import CollectingSink
 THRESHOLD = 0.01
 
 
-def _sheet(output_interval=4.0, cell=0.5):
+def _sheet(output_interval=4.0, cell=0.5, stop=True):
     d = {"scenario": {"name": "sheet", "end_time": 8.0, "output_interval": output_interval, "dimension": 2},
          "terrain": {"kind": "plane", "slope_deg": 0.0, "length": 40.0, "width": 40.0, "cell": cell},
          "release": {"box": {"x": [18.0, 22.0], "y": [-2.0, 2.0], "thickness": 1.0}, "solid_fraction": 1.0},
          "model": {"rheology": {"law": "voellmy", "mu": 0.02, "xi": 500.0}, "pore_pressure": {"model": "none"}},
          "numerics": {"spacing": 0.5}, "report": {"front_threshold": THRESHOLD}}
+    if not stop:
+        d["numerics"]["stop_ke_fraction"] = 0.0
     sink = CollectingSink(profiles=False)
     scene, rec, res, _ = api.simulate_scenario(load_scenario(d), None, sink=sink)
     return scene, rec, res, sink
@@ -92,9 +94,11 @@ def test_footprint_area_at_half_the_cell(sheet):
     assert abs(area2 - area) / area < 0.05, (area, area2)
 
 
-def test_peak_rasters_do_not_depend_on_the_output_interval(sheet):
-    _, a, _, sink_a = sheet
-    _, b, _, sink_b = _sheet(output_interval=0.25)
+def test_peak_rasters_do_not_depend_on_the_output_interval():
+    # both to end_time: the stop rules are checked at output times, so with them the two runs
+    # would end at different times (6.5 s and 8 s) and differ by the steps between
+    _, a, _, sink_a = _sheet(stop=False)
+    _, b, _, sink_b = _sheet(output_interval=0.25, stop=False)
     assert len(sink_b.frames) > 4 * len(sink_a.frames)
     assert np.abs(a.max_depth - b.max_depth).max() <= 0.01 * b.max_depth.max()
     assert np.abs(a.max_speed - b.max_speed).max() <= 0.05 * b.max_speed.max()
