@@ -176,6 +176,13 @@ def threads_for(requested: int | None, n: int) -> int:
     return 1 if n < PARALLEL_MIN_NODES else top
 
 
+# energy_and_front: the footprint is counted at every step once the kinetic energy is under
+# FRONT_WATCH x stop_ke_fraction of its peak, and the stop window is at least FRONT_GAPS x the
+# longest gap between two growths counted so (docs/accuracy-vs-cost.md, "stop window")
+FRONT_WATCH = 10.0
+FRONT_GAPS = 4.0
+
+
 def creep_reach(v_tail: float, ke: float, ke_before: float, dt: float, remaining: float) -> float:
     """How far the flow's fastest 1 % of volume (speed ``v_tail``) can still move: its speed decays
     as the square root of the kinetic energy, which fell from ``ke_before`` to ``ke`` over the last
@@ -239,6 +246,11 @@ class Observer:
         self.footprint = getattr(on_output, "footprint_cells", None)
         self.n_foot = -1
         self.t_grew = 0.0
+        # and, once the energy is under FRONT_WATCH x its threshold, the footprint counted at
+        # every step: whether the last growth was seen so, and the longest gap between two
+        # growths seen so (the front's own pace, which the window must cover)
+        self.grew_per_step = False
+        self.gap_max = 0.0
 
     def _emit(self, P, rhs, t, ke):
         self.history.append({"t": t, "ke": ke})
@@ -248,24 +260,31 @@ class Observer:
         if self.footprint is not None:
             self._watch_footprint(t)
 
-    def _watch_footprint(self, t: float) -> None:
+    def _watch_footprint(self, t: float, per_step: bool = False) -> None:
         n = int(self.footprint())
         if n > self.n_foot:
-            self.n_foot, self.t_grew = n, t
+            if per_step and self.grew_per_step:
+                self.gap_max = max(self.gap_max, t - self.t_grew)
+            self.n_foot, self.t_grew, self.grew_per_step = n, t, per_step
 
     def _front_still(self, P, rhs, t: float) -> bool:
         """energy_and_front, checked at every step once the energy is under its threshold: the
-        footprint has not grown for as long as the fastest 1 % of the volume takes to move one
-        cell (``stop_length``) at its current speed, or that tail cannot move a cell before
-        end_time. The window is simulated time set by the flow, not a count of output
-        intervals (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy alone."""
+        footprint has not grown for a window W, or the fastest 1 % of the volume cannot move a
+        cell (``stop_length``) before end_time. W is the longer of the time that tail takes to
+        move one cell at its current speed and FRONT_GAPS times the longest gap between two
+        successive growths of the footprint counted at every step (from FRONT_WATCH x the
+        energy threshold on): a front slower than the bulk's fastest 1 % sets its own pace, and
+        a decelerating front's next gap can be 3.5 times its last (the Trondheim rack). The
+        window is simulated time set by the flow, not a count of output intervals
+        (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy alone."""
         if self.footprint is None:
             return True
-        self._watch_footprint(t)
+        self._watch_footprint(t, per_step=True)
         v = tail_speed(rhs.speed, P.vol, P.active)
-        if v * (self.end - t) < self.num.stop_length:
+        cell = self.num.stop_length
+        if v * (self.end - t) < cell:
             return True
-        return (t - self.t_grew) * v >= self.num.stop_length
+        return (t - self.t_grew) * v >= cell and t - self.t_grew >= FRONT_GAPS * self.gap_max
 
     def _crept(self, P, rhs, t, ke) -> bool:
         """energy_and_reach: the tail still moving cannot move a cell (``stop_length``) any more."""
@@ -291,6 +310,9 @@ class Observer:
         self.peak_ke = max(self.peak_ke, ke)
         if self.on_step is not None:
             self.on_step(P, rhs, t)
+        if (num.stop_rule == "energy_and_front" and self.footprint is not None and num.stop_ke_fraction > 0
+                and self.peak_ke > 0 and ke < FRONT_WATCH * num.stop_ke_fraction * self.peak_ke):
+            self._watch_footprint(t, per_step=True)
         scale = max(1.0, self.end)
         if t >= self.next_out - 1e-9 * scale:
             self._emit(P, rhs, t, ke)

@@ -41,17 +41,20 @@ def test_tail_speed_is_reached_by_one_percent_of_the_volume():
 
 
 def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_until: float | None = None,
-         dt_out: float = 1.0, v_creep: float = 0.3, foot: list | None = None):
+         dt_out: float = 1.0, v_creep: float = 0.3, foot: list | None = None, grows_at: list | None = None):
     """A flow of 100 equal nodes at 10 m/s until t = 2 s, then 2 % of the volume creeping at
     v(t) = exp(-(t - 2) / (2 tau)) m/s and the rest at rest: below 1 % of the peak energy from
     t = 2 s, the creeping 2 % over the 1 % of energy_and_moving (at ``v_creep`` where tau = 0).
     ``grows_until``: a footprint of one more cell every second until then. The time the rule
-    stops at; ``foot`` gets the footprint then."""
+    stops at; ``foot`` gets the footprint then. ``grows_at``: a footprint of one more cell at
+    each of these times instead."""
     n = 100
     num = Numerics(dim=2, stop_rule=rule, stop_length=cell)
     obs = Observer(SimpleNamespace(rho=1000.0, pore_model="none", fd_porosity=False), num, end, dt_out, None)
     if grows_until is not None:
         obs.footprint = lambda: int(min(t, grows_until))
+    if grows_at is not None:
+        obs.footprint = lambda: sum(1 for g in grows_at if g <= t)
     P = SimpleNamespace(vol=np.ones(n), active=np.ones(n, np.bool_), phase=None)
     rhs = SimpleNamespace(a=np.zeros((n, 2)), H=np.ones(n), speed=np.zeros(n))
     t, dt = 0.0, 0.25
@@ -62,7 +65,7 @@ def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_un
             rhs.speed[:] = 0.0
             rhs.speed[:2] = math.exp(-(t - 2.0) / (2 * tau)) if tau > 0 else v_creep
         if obs(P, rhs, t, k) is not None:
-            if foot is not None and grows_until is not None:
+            if foot is not None and (grows_until is not None or grows_at is not None):
                 foot.append(obs.footprint())
             return t if t < end else None
         t = round(t + dt, 9)
@@ -121,3 +124,18 @@ def test_a_creeping_tail_that_cannot_move_a_cell_before_end_time_does_not_hold_t
     83.3 s, and the run stops at the first step after that (83.5 s), growth or not."""
     t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=90.0)
     assert t is not None and 100.0 - 5.0 / 0.3 < t <= 100.0 - 5.0 / 0.3 + 0.25
+
+
+def test_a_front_slower_than_the_bulk_holds_the_front_rule_open_until_it_stops():
+    """The Trondheim rack's case: 2 % of the volume moves on at 2 m/s inside the deposit (a
+    window of 5 / 2 = 2.5 s) while the front decelerates, the footprint gaining a cell at
+    t = 0, 1, 2 (outputs), 2.5, 3.5, 6.5 and 10 s (gaps 1, 3 and 3.5 s once counted at every
+    step). The window of the fastest 1 % alone stops at 3.5 + 2.5 = 6 s, one growth short
+    of the long run's 7 cells (it fails here); 4 times the longest gap seen (FRONT_GAPS) holds
+    the run open over each gap and stops it 4 x 3.5 = 14 s after the last growth, at 24 s
+    (within one 0.25 s step), with the long run's footprint."""
+    grows = [0.0, 1.0, 2.0, 2.5, 3.5, 6.5, 10.0]
+    foot: list = []
+    t = _run("energy_and_front", tau=0.0, end=100.0, v_creep=2.0, foot=foot, grows_at=grows)
+    assert t is not None and 24.0 <= t <= 24.25
+    assert foot == [len(grows)]
