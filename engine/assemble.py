@@ -56,7 +56,8 @@ def drag_conductivity(scn: Scenario) -> float | None:
 
 def stop_length(scene: Scene) -> float:
     """The reach under which ``energy_and_reach`` takes a creeping tail for at rest, and the
-    travel of the fastest 1 % of the volume that sets ``energy_and_front``'s window: one DTM cell
+    travel of the fastest 1 % of the volume that sets ``energy_and_front``'s window (with the
+    footprint's gaps between growths): one DTM cell
     (1D: along x), the resolution of every raster the run writes."""
     ter = scene.terrain
     return float(min(ter.dx, ter.dy)) if ter.z.shape[0] > 1 else float(ter.dx)

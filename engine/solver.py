@@ -247,10 +247,12 @@ class Observer:
         self.n_foot = -1
         self.t_grew = 0.0
         # and, once the energy is under FRONT_WATCH x its threshold, the footprint counted at
-        # every step: whether the last growth was seen so, and the longest gap between two
-        # growths seen so (the front's own pace, which the window must cover)
+        # every step: whether the last growth was seen so, the last gap between two growths seen
+        # so, and the longest such gap from the last one before the energy gate opened on (the
+        # front's own pace, which the window must cover)
         self.grew_per_step = False
-        self.gap_max = 0.0
+        self.last_gap = 0.0
+        self.gap_max = None
 
     def _emit(self, P, rhs, t, ke):
         self.history.append({"t": t, "ke": ke})
@@ -264,7 +266,9 @@ class Observer:
         n = int(self.footprint())
         if n > self.n_foot:
             if per_step and self.grew_per_step:
-                self.gap_max = max(self.gap_max, t - self.t_grew)
+                self.last_gap = t - self.t_grew
+                if self.gap_max is not None:
+                    self.gap_max = max(self.gap_max, self.last_gap)
             self.n_foot, self.t_grew, self.grew_per_step = n, t, per_step
 
     def _front_still(self, P, rhs, t: float) -> bool:
@@ -272,14 +276,18 @@ class Observer:
         footprint has not grown for a window W, or the fastest 1 % of the volume cannot move a
         cell (``stop_length``) before end_time. W is the longer of the time that tail takes to
         move one cell at its current speed and FRONT_GAPS times the longest gap between two
-        successive growths of the footprint counted at every step (from FRONT_WATCH x the
-        energy threshold on): a front slower than the bulk's fastest 1 % sets its own pace, and
-        a decelerating front's next gap can be 3.5 times its last (the Trondheim rack). The
+        successive growths of the footprint counted at every step (FRONT_WATCH x the energy
+        threshold on), from the last gap before the energy gate opened on: a front slower than
+        the bulk's fastest 1 % sets its own pace, and a decelerating front's next gap can be 3.5
+        times its last (the Trondheim rack); the gaps of a flow still well above the threshold
+        do not count (the incline's 18.5 s at 2-7 % of the peak energy). The
         window is simulated time set by the flow, not a count of output intervals
         (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy alone."""
         if self.footprint is None:
             return True
         self._watch_footprint(t, per_step=True)
+        if self.gap_max is None:  # the gate opens
+            self.gap_max = self.last_gap
         v = tail_speed(rhs.speed, P.vol, P.active)
         cell = self.num.stop_length
         if v * (self.end - t) < cell:

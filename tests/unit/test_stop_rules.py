@@ -129,8 +129,8 @@ def test_a_creeping_tail_that_cannot_move_a_cell_before_end_time_does_not_hold_t
 def test_a_front_slower_than_the_bulk_holds_the_front_rule_open_until_it_stops():
     """The Trondheim rack's case: 2 % of the volume moves on at 2 m/s inside the deposit (a
     window of 5 / 2 = 2.5 s) while the front decelerates, the footprint gaining a cell at
-    t = 0, 1, 2 (outputs), 2.5, 3.5, 6.5 and 10 s (gaps 1, 3 and 3.5 s once counted at every
-    step). The window of the fastest 1 % alone stops at 3.5 + 2.5 = 6 s, one growth short
+    t = 0, 1, 2, 2.5, 3.5, 6.5 and 10 s (gaps 0.5, 1, 3 and 3.5 s counted at every step from
+    t = 2 s, where the energy falls under 10 x its threshold). The window of the fastest 1 % alone stops at 3.5 + 2.5 = 6 s, one growth short
     of the long run's 7 cells (it fails here); 4 times the longest gap seen (FRONT_GAPS) holds
     the run open over each gap and stops it 4 x 3.5 = 14 s after the last growth, at 24 s
     (within one 0.25 s step), with the long run's footprint."""
