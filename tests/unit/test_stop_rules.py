@@ -41,13 +41,15 @@ def test_tail_speed_is_reached_by_one_percent_of_the_volume():
 
 
 def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_until: float | None = None,
-         dt_out: float = 1.0, v_creep: float = 0.3, foot: list | None = None, grows_at: list | None = None):
+         dt_out: float = 1.0, v_creep: float = 0.3, foot: list | None = None, grows_at: list | None = None,
+         t_mid: float = 2.0):
     """A flow of 100 equal nodes at 10 m/s until t = 2 s, then 2 % of the volume creeping at
     v(t) = exp(-(t - 2) / (2 tau)) m/s and the rest at rest: below 1 % of the peak energy from
     t = 2 s, the creeping 2 % over the 1 % of energy_and_moving (at ``v_creep`` where tau = 0).
     ``grows_until``: a footprint of one more cell every second until then. The time the rule
     stops at; ``foot`` gets the footprint then. ``grows_at``: a footprint of one more cell at
-    each of these times instead."""
+    each of these times instead. ``t_mid``: from 2 s to then all nodes at 2 m/s (4 % of the
+    peak energy: under 10 x the 1 % threshold, over the threshold)."""
     n = 100
     num = Numerics(dim=2, stop_rule=rule, stop_length=cell)
     obs = Observer(SimpleNamespace(rho=1000.0, pore_model="none", fd_porosity=False), num, end, dt_out, None)
@@ -61,6 +63,8 @@ def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_un
     for k in range(40_000):
         if t < 2.0:
             rhs.speed[:] = 10.0
+        elif t < t_mid:
+            rhs.speed[:] = 2.0
         else:
             rhs.speed[:] = 0.0
             rhs.speed[:2] = math.exp(-(t - 2.0) / (2 * tau)) if tau > 0 else v_creep
@@ -138,4 +142,18 @@ def test_a_front_slower_than_the_bulk_holds_the_front_rule_open_until_it_stops()
     foot: list = []
     t = _run("energy_and_front", tau=0.0, end=100.0, v_creep=2.0, foot=foot, grows_at=grows)
     assert t is not None and 24.0 <= t <= 24.25
+    assert foot == [len(grows)]
+
+
+def test_the_gaps_of_a_flow_still_over_the_energy_threshold_do_not_hold_the_front_rule():
+    """The incline's case: from 2 s to 25 s the flow has 4 % of its peak energy (the footprint
+    is counted at every step, under 10 x the 1 % threshold, but the gate is shut), its
+    footprint gaining a cell at 20, 20.5 and 21 s after a gap of 18 s; then 2 % of the volume
+    moves on at 2 m/s (a window of 2.5 s). The gaps count from the last one before the gate
+    (0.5 s, 4 x 0.5 = 2 s), so the run stops as the gate opens (25 s, 4 s after the last
+    growth); the 18 s gap (4 x 18 = 72 s) would have held it to 93 s."""
+    grows = [0.0, 1.0, 2.0, 20.0, 20.5, 21.0]
+    foot: list = []
+    t = _run("energy_and_front", tau=0.0, end=100.0, v_creep=2.0, foot=foot, grows_at=grows, t_mid=25.0)
+    assert t is not None and 25.0 <= t <= 25.25
     assert foot == [len(grows)]
