@@ -295,13 +295,21 @@ def _ql_front(cv, cell, front, extra):
     pt, px = 0.05 * (t1 - t0), 0.05 * (x1 - x0)
     l, t, r, b = cell
     ax = render.Axes(cv, (l + 90, t + 34, r - 24, b - 50), (t0 - pt, t1 + pt), (x0 - px, x1 + px))
+    _draw_fronts(ax, series, "front against time", "front distance from the runout origin (m)")
+    return ax
+
+
+def _draw_fronts(ax, series, title: str, ylabel: str) -> None:
+    """Grid, the fronts ``(name, t, x, dashed)`` in the line colours, frame and legend of a
+    front-against-time panel (the 2D quicklook's and the 1D profile's)."""
+    from engine import render
+
     xt, yt = render.nice_ticks(*ax.xlim), render.nice_ticks(*ax.ylim)
     ax.grid(xt, yt)
     for k, (name, tt, xx, dashed) in enumerate(series):
         ax.line(tt, xx, render.LINE_COLOURS[k % len(render.LINE_COLOURS)], dashed=dashed, label=name)
-    ax.frame("front against time", "t (s)", "front distance from the runout origin (m)", xt, yt)
+    ax.frame(title, "t (s)", ylabel, xt, yt)
     ax.draw_legend("upper left")
-    return ax
 
 
 def quicklook_figure(scn, scene, rec, p_max: np.ndarray, classes: np.ndarray | None, front, extra, summary):
@@ -405,12 +413,7 @@ def quicklook_profile_figure(ter, deposit: np.ndarray, front_t, front_x, title: 
     series = [("front", front_t, front_x, False)] + [(k, tt, xx, True) for k, (tt, xx) in (extra_fronts or {}).items()]
     ax2 = render.Axes(cv, (split + 80, 34, cv.image.width - 20, h - 50), _limits([s[1] for s in series]),
                       _limits([s[2] for s in series]))
-    xt, yt = render.nice_ticks(*ax2.xlim), render.nice_ticks(*ax2.ylim)
-    ax2.grid(xt, yt)
-    for k, (name, tt, xx, dashed) in enumerate(series):
-        ax2.line(tt, xx, render.LINE_COLOURS[k % len(render.LINE_COLOURS)], dashed=dashed, label=name)
-    ax2.frame("", "t (s)", "front position (m)", xt, yt)
-    ax2.draw_legend("upper left")
+    _draw_fronts(ax2, series, "", "front position (m)")
     return cv
 
 

@@ -131,6 +131,19 @@ def test_terzaghi_unloading_is_eq_4_63_taken_literally():
     assert len(snaps) >= 25 and lowest < -0.1, lowest
 
 
+def _within_start_and_growth(snaps) -> float:
+    """Asserts 0 <= p_rel <= 1.02 at every output for every node deeper than
+    report.front_threshold (0.01 m); returns the largest growth of a node's load over its start."""
+    L0 = snaps[0]["load"]
+    grow = 1.0
+    for s in snaps:
+        m = s["active"] & (s["hn"] > 0.01)
+        lo, hi = float(s["p_rel"][m].min()), float(s["p_rel"][m].max())
+        assert 0.0 <= lo and hi <= 1.02, f"t = {s['t']:.2f} s: p_rel in [{lo:.4f}, {hi:.4f}]"
+        grow = max(grow, float((s["load"][m] / L0[m]).max()))
+    return grow
+
+
 def test_converging_flow_keeps_p_rel_within_its_start():
     """Liquefied start (p_rel = 1), c_v = 0.05 m2/s (beta = pi^2 c_v / (4 h^2) = 0.12 1/s at the
     release's 1 m): 0 <= p_rel <= 1.02 at every output for every node deeper than
@@ -140,13 +153,7 @@ def test_converging_flow_keeps_p_rel_within_its_start():
     the thinning tail on the incline and the pile's rebound held p_rel down to -0.15 at 3 s and
     -0.36 at 6 s.)"""
     snaps, _ = _snapshots(_converging(1.0, 0.05))
-    L0 = snaps[0]["load"]
-    grow = 1.0
-    for s in snaps:
-        m = s["active"] & (s["hn"] > 0.01)
-        lo, hi = float(s["p_rel"][m].min()), float(s["p_rel"][m].max())
-        assert 0.0 <= lo and hi <= 1.02, f"t = {s['t']:.2f} s: p_rel in [{lo:.4f}, {hi:.4f}]"
-        grow = max(grow, float((s["load"][m] / L0[m]).max()))
+    grow = _within_start_and_growth(snaps)
     assert len(snaps) >= 25 and grow >= 2.0
     last = snaps[-1]
     assert float(np.average(last["p_rel"][last["active"]], weights=last["hn"][last["active"]])) < 0.9
@@ -197,13 +204,7 @@ def test_converging_2d_flow_keeps_p_rel_within_its_start():
     depth-weighted mean p_rel below 0.8 at the end: 0.60 measured). (With Terzaghi's unloading
     below zero the same run went down to p_rel = -1.16.)"""
     snaps, _ = _snapshots(_converging_2d(1.0, 0.05))
-    L0 = snaps[0]["load"]
-    grow = 1.0
-    for s in snaps:
-        m = s["active"] & (s["hn"] > 0.01)
-        lo, hi = float(s["p_rel"][m].min()), float(s["p_rel"][m].max())
-        assert 0.0 <= lo and hi <= 1.02, f"t = {s['t']:.2f} s: p_rel in [{lo:.4f}, {hi:.4f}]"
-        grow = max(grow, float((s["load"][m] / L0[m]).max()))
+    grow = _within_start_and_growth(snaps)
     assert len(snaps) >= 20 and grow >= 4.0
     last = snaps[-1]
     a = last["active"]
