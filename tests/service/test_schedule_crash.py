@@ -70,7 +70,10 @@ def test_a_worker_killed_between_the_marker_and_the_ensemble_loses_no_fire(servi
             t0 = time.time()
             while time.time() - t0 < 120:
                 f, s = fires(), c.get(f"/v1/schedules/{sid}").json()
-                if not fault.exists() and n0 in f and any(t > n0 for t in f):
+                # the tick makes the ensemble, then records the fire in the schedule:
+                # wait for both, or a read between the two sees the old count
+                if (not fault.exists() and n0 in f and any(t > n0 for t in f)
+                        and s["next_run"] > n0 and s["fired"] >= 2):
                     break
                 time.sleep(0.5)
             c.delete(f"/v1/schedules/{sid}")
