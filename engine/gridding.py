@@ -243,9 +243,12 @@ def update_peaks(tiles, n, tile, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, thres
                  max_depth, max_speed, max_pb, max_p_rel):
     """The running maxima over the listed tiles (``scatter``): depth everywhere; speed where the
     depth reaches ``threshold`` (where the flow counts as present); the pore pressures where it
-    is wet (depth above ``dry``)."""
+    is wet (depth above ``dry``). Returns the number of cells whose peak depth crossed
+    ``threshold`` in this call (from ``<= threshold`` to ``> threshold``): the footprint grows by
+    that many, so a caller keeps its count without a pass over the raster."""
     ny, nx = Wa.shape
     ntx = (nx + tile - 1) // tile
+    grown = 0
     for k in range(n):
         ty = tiles[k] // ntx
         tx = tiles[k] - ty * ntx
@@ -256,6 +259,8 @@ def update_peaks(tiles, n, tile, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, thres
                     continue
                 hn = w * scale * cos_grid[iy, ix]
                 if hn > max_depth[iy, ix]:
+                    if hn > threshold and not max_depth[iy, ix] > threshold:
+                        grown += 1
                     max_depth[iy, ix] = hn
                 if hn >= threshold:
                     v = Sv[iy, ix] / w
@@ -268,6 +273,7 @@ def update_peaks(tiles, n, tile, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, thres
                     p = Sr[iy, ix] / Wp[iy, ix]
                     if p > max_p_rel[iy, ix]:
                         max_p_rel[iy, ix] = p
+    return grown
 
 
 @njit(cache=True)
@@ -404,9 +410,10 @@ class Gridder:
         self._out_tiles = self._tiles[:self.n_tiles].copy()
         return dict(out)
 
-    def peaks(self, threshold, max_depth, max_speed, max_pb, max_p_rel) -> None:
-        """Fold the last ``accumulate`` into the running maxima (see ``update_peaks``)."""
-        update_peaks(self._tiles, self.n_tiles, self.TILE, self.Wa, self.Sv, self._wp(), self.Sp, self.Sr, self.scale,
+    def peaks(self, threshold, max_depth, max_speed, max_pb, max_p_rel) -> int:
+        """Fold the last ``accumulate`` into the running maxima; returns the cells whose peak
+        depth crossed ``threshold`` (see ``update_peaks``)."""
+        return update_peaks(self._tiles, self.n_tiles, self.TILE, self.Wa, self.Sv, self._wp(), self.Sp, self.Sr, self.scale,
                      self.cos_grid, self.DRY, threshold, max_depth, max_speed, max_pb, max_p_rel)
 
     def _wp(self) -> np.ndarray:

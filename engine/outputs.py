@@ -87,6 +87,7 @@ class Recorder:
         self.max_speed = np.zeros(shape)
         self.max_pb = np.full(shape, -np.inf)
         self.max_p_rel = np.full(shape, -np.inf)
+        self.n_reached = 0  # cells with max_depth > threshold, kept by ``_fold_peaks``
         self.last: dict = {}
         self.rows: list[dict] = []
         self.last_snap: dict | None = None
@@ -112,7 +113,8 @@ class Recorder:
         return self.gridder.fields()
 
     def _fold_peaks(self):
-        self.gridder.peaks(self.threshold, self.max_depth, self.max_speed, self.max_pb, self.max_p_rel)
+        self.n_reached += self.gridder.peaks(self.threshold, self.max_depth, self.max_speed, self.max_pb,
+                                             self.max_p_rel)
 
     def step(self, P, rhs0, t: float) -> None:
         """Every time step: fold the nodes' state into the peak rasters (not only at output times)."""
@@ -131,8 +133,9 @@ class Recorder:
     # ------------------------------------------------------------------ per output time
     def footprint_cells(self) -> int:
         """Cells whose peak depth has exceeded the front threshold so far (the stop rule
-        ``energy_and_front`` watches it grow)."""
-        return int(np.count_nonzero(self.max_depth > self.threshold))
+        ``energy_and_front`` watches it grow): a count kept as the peaks are folded, so reading it
+        costs nothing on the raster's scale."""
+        return self.n_reached
 
     def front_distance(self, x: np.ndarray) -> np.ndarray:
         if self.generated or self.dim == 1:

@@ -240,9 +240,9 @@ class Observer:
         self.history: list = []
         self.last_t = None
         self.ke = 0.0
-        # energy_and_front: the footprint's cell count (``on_output.footprint_cells()``), read at
-        # each output time and at every step once the energy is under its threshold, and the
-        # simulated time it last grew at
+        # energy_and_front: the footprint's cell count (``on_output.footprint_cells()``, a running
+        # count kept by the peak rasters' fold), read at every step, and the simulated time it
+        # last grew at (so the window does not depend on the output interval)
         self.footprint = getattr(on_output, "footprint_cells", None)
         self.n_foot = -1
         self.t_grew = 0.0
@@ -259,8 +259,6 @@ class Observer:
         self.last_t = t
         if self.on_output is not None:
             self.on_output(_snapshot(P, rhs, t, ke))
-        if self.footprint is not None:
-            self._watch_footprint(t)
 
     def _watch_footprint(self, t: float, per_step: bool = False) -> None:
         n = int(self.footprint())
@@ -285,7 +283,6 @@ class Observer:
         (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy alone."""
         if self.footprint is None:
             return True
-        self._watch_footprint(t, per_step=True)
         if self.gap_max is None:  # the gate opens
             self.gap_max = self.last_gap
         v = tail_speed(rhs.speed, P.vol, P.active)
@@ -318,13 +315,16 @@ class Observer:
         self.peak_ke = max(self.peak_ke, ke)
         if self.on_step is not None:
             self.on_step(P, rhs, t)
-        if (num.stop_rule == "energy_and_front" and self.footprint is not None and num.stop_ke_fraction > 0
-                and self.peak_ke > 0 and ke < FRONT_WATCH * num.stop_ke_fraction * self.peak_ke):
-            self._watch_footprint(t, per_step=True)
         scale = max(1.0, self.end)
-        if t >= self.next_out - 1e-9 * scale:
+        due = t >= self.next_out - 1e-9 * scale
+        if due:
             self._emit(P, rhs, t, ke)
             self.next_out += self.dt_out
+        if num.stop_rule == "energy_and_front" and self.footprint is not None:
+            # the footprint at every step (a running count, free to read); its gaps count once the
+            # energy is under FRONT_WATCH x its threshold
+            self._watch_footprint(t, per_step=(num.stop_ke_fraction > 0 and self.peak_ke > 0
+                                               and ke < FRONT_WATCH * num.stop_ke_fraction * self.peak_ke))
         reason = None
         if t >= self.end - 1e-12 * scale:
             reason = "end_time"

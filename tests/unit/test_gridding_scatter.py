@@ -109,3 +109,33 @@ def test_grid_lengths_equal_the_brute_force_kth_nearest(dim):
         d = min(math.sqrt(d2[k - 1]), rmax)
         assert out[i] == max(hsm[i], factor * d, floor)
     assert (out[active] > hsm[active]).any()  # the spacing term is exercised
+
+
+def test_peaks_count_the_footprint_as_it_grows():
+    """``Gridder.peaks`` returns the cells whose peak depth crossed the threshold in that call, so
+    the sum over the calls is the footprint (cells with max_depth > threshold) without a pass over
+    the raster: equal, cell for cell in count, to ``count_nonzero`` after every call of a flow that
+    moves, spreads and thins over a raster (some cells crossed at once, some grown into later)."""
+    from engine.gridding import Gridder
+    from engine.terrain import Terrain
+
+    rng = np.random.default_rng(3)
+    cell, thr = 2.0, 0.05
+    ter = Terrain(np.zeros((60, 90)), 0.0, 0.0, cell, cell, crs="EPSG:32633")
+    g = Gridder(ter, 2, 0, 1.0, 1.3)
+    peaks = [np.zeros(ter.z.shape), np.zeros(ter.z.shape), np.full(ter.z.shape, -np.inf),
+             np.full(ter.z.shape, -np.inf)]
+    n = 120
+    x0 = np.stack([rng.uniform(20, 40, n), rng.uniform(40, 80, n)], axis=1)
+    speed, zeros, active = rng.uniform(0, 5, n), np.zeros(n), np.ones(n, np.bool_)
+    count, grew = 0, 0
+    for k in range(40):
+        x = x0 + np.array([2.5 * k, 0.0]) + rng.normal(0, 0.3, x0.shape) * k / 10
+        vol = np.full(n, cell * cell * 0.3 / (1 + 0.1 * k))  # thins: late cells stay under thr
+        hsm = np.full(n, 1.3 * cell * (1 + 0.02 * k))
+        d = g.peaks(thr, *peaks) if g.accumulate(x, vol, hsm, speed, zeros, zeros, active, active) else 0
+        count += d
+        grew += d > 0
+        assert count == np.count_nonzero(peaks[0] > thr), k
+    assert grew > 10 and 0 < count < peaks[0].size  # the footprint grew over many calls
+    assert np.count_nonzero((peaks[0] > 0) & (peaks[0] <= thr)) > 0  # and thin cells stayed out
