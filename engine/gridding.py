@@ -45,15 +45,63 @@ NEAREST = {1: 1, 2: 3}  # k: the neighbours of a node on a lattice's straight ed
 
 
 @njit(cache=True)
-def grid_lengths(x, hsm, active, group, k, factor, floor, start, index, xmin, ymin, size, ncx, ncy, out):
+def lengths_from_pairs(hsm, active, group, k, factor, floor, off, cnt, pj, pdx, pdy, sup, out, todo):
+    """``grid_lengths`` from the pairs the last depth pass kept (``sph.depth``: node i's pairs at
+    ``off[i] : off[i] + cnt[i]``, neighbour ``pj``, ``x_i - x_j`` = ``pdx, pdy``; indices >= n are
+    wall ghosts, skipped), where they are exact: they are every active pair closer than
+    sup (h_i + h_j) / 2, so every node closer than r_i = sup (h_i + h_min) / 2 (h_min the least
+    active h_sm) is among node i's, and a k-th nearest of the same group found within r_i is the
+    k-th nearest of all nodes. A node whose k-th nearest is not found so is left to the ring
+    search: ``todo[i]`` set; returns how many."""
+    n = hsm.shape[0]
+    hmin = np.inf
+    for i in range(n):
+        if active[i] and hsm[i] < hmin:
+            hmin = hsm[i]
+    best = np.empty(k)
+    left = 0
+    for i in range(n):
+        todo[i] = False
+        if not active[i]:
+            out[i] = hsm[i]
+            continue
+        for m in range(k):
+            best[m] = np.inf
+        for q in range(off[i], off[i] + cnt[i]):
+            j = pj[q]
+            if j >= n or not active[j] or group[j] != group[i]:
+                continue
+            d2 = pdx[q] * pdx[q] + pdy[q] * pdy[q]
+            if d2 < best[k - 1]:
+                m = k - 1
+                while m > 0 and best[m - 1] > d2:
+                    best[m] = best[m - 1]
+                    m -= 1
+                best[m] = d2
+        r = 0.5 * sup * (hsm[i] + hmin)
+        rmax = ISOLATED * max(hsm[i], floor)
+        if best[k - 1] < r * r or r >= rmax:
+            d = min(math.sqrt(best[k - 1]), rmax)
+            out[i] = max(hsm[i], factor * d, floor)
+        else:
+            todo[i] = True
+            left += 1
+    return left
+
+
+@njit(cache=True)
+def grid_lengths(x, hsm, active, group, k, factor, floor, start, index, xmin, ymin, size, ncx, ncy, out, todo):
     """out_j = max(hsm_j, factor d_j, floor), d_j the distance to the k-th nearest active
     node of the same ``group`` (the phase: a solid node's spacing is its solid neighbours', not
-    the fluid nodes that share its place) (at most ``ISOLATED * max(hsm_j, floor)``). Cell list
-    of cell ``size``. The ring search stops once the k-th nearest so far is nearer than every
-    node not yet seen (the nearest side of the square of cells scanned)."""
+    the fluid nodes that share its place) (at most ``ISOLATED * max(hsm_j, floor)``), for the
+    nodes with ``todo`` set (``active`` ones; the others keep ``out``). Cell list of cell
+    ``size``. The ring search stops once the k-th nearest so far is nearer than every node not
+    yet seen (the nearest side of the square of cells scanned)."""
     n = x.shape[0]
     best = np.empty(k)
     for i in range(n):
+        if not todo[i]:
+            continue
         if not active[i]:
             out[i] = hsm[i]
             continue
@@ -345,6 +393,8 @@ class Gridder:
         self._tiles = np.zeros(self._mark.size, np.int64)
         self.n_tiles = 0  # the tiles the last ``accumulate`` wrote: ``_tiles[:n_tiles]``
         self._b = np.empty(0)  # the gridding lengths, kept between calls
+        self._todo = np.empty(0, np.bool_)  # the nodes left to the ring search
+        self.n_ring = 0  # how many the last ``lengths`` left to it
         self._pressures = True  # False: the last ``accumulate`` left Wp, Sp, Sr zero, Wp read as Wa
         self._out = None  # the grids of ``fields``, made at its first call
         self._out_tiles = np.zeros(0, np.int64)  # the tiles ``fields`` filled last
@@ -357,11 +407,15 @@ class Gridder:
         ty, tx = np.divmod(k, self._mark.shape[1])
         return self.TILE, ty, tx
 
-    def lengths(self, x, hsm, active, group=None) -> np.ndarray:
+    def lengths(self, x, hsm, active, group=None, pairs=None) -> np.ndarray:
         """The gridding length b_j of every node (the module's rule); ``group``: the phase of each
-        node (bool or int; None: one phase), the spacing d_j measured among its own phase."""
+        node (bool or int; None: one phase), the spacing d_j measured among its own phase.
+        ``pairs``: the pairs the physics' last depth pass kept at these positions, in the same
+        node order (``(off, cnt, pj, pdx, pdy, sup)``, ``rhs.Mixture.support_pairs``), read where
+        they are exact (``lengths_from_pairs``); the ring search does the rest."""
         if self._b.shape[0] != x.shape[0]:
             self._b = np.empty(x.shape[0])
+            self._todo = np.empty(x.shape[0], np.bool_)
         b = self._b
         if not active.any():
             b[:] = hsm
@@ -370,20 +424,31 @@ class Gridder:
         if self.factor == 0.0:
             b[:] = np.maximum(hsm, self.floor)
             return b
-        cl = neighbours.build(x, size, active)
         grp = np.zeros(x.shape[0], np.int8) if group is None else np.ascontiguousarray(group, dtype=np.int8)
-        grid_lengths(x, hsm, active, grp, NEAREST[self.dim], self.factor, self.floor, cl.start, cl.index,
-                     cl.xmin, cl.ymin, cl.size, cl.ncx, cl.ncy, b)
+        todo = self._todo
+        k = NEAREST[self.dim]
+        if pairs is not None:
+            left = lengths_from_pairs(hsm, active, grp, k, self.factor, self.floor, *pairs, b, todo)
+            self.n_ring = left
+            if left == 0:
+                return b
+        else:
+            todo[:] = True
+            self.n_ring = int(active.sum())
+        cl = neighbours.build(x, size, active)
+        grid_lengths(x, hsm, active, grp, k, self.factor, self.floor, cl.start, cl.index,
+                     cl.xmin, cl.ymin, cl.size, cl.ncx, cl.ncy, b, todo)
         return b
 
-    def accumulate(self, x, vol, hsm, speed, pb, p_rel, active, pore) -> bool:
-        """Scatter the nodes into the sums; False when no node is active (nothing gridded)."""
+    def accumulate(self, x, vol, hsm, speed, pb, p_rel, active, pore, pairs=None) -> bool:
+        """Scatter the nodes into the sums; False when no node is active (nothing gridded).
+        ``pairs``: as ``lengths``."""
         act = active & (vol > 0)
         ter = self.ter
         if not act.any():
             b = np.zeros(x.shape[0])
         else:
-            b = self.lengths(x, hsm, act, pore)
+            b = self.lengths(x, hsm, act, pore, pairs)
         # a one-phase run without pore pressure: the pore sums equal (Wp = Wa) or are zero (Sp, Sr)
         self._pressures = not (bool(pore.all()) and not pb.any() and not p_rel.any())
         self.n_tiles = scatter(x, vol, b, speed, pb, p_rel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,

@@ -88,6 +88,7 @@ class Recorder:
         self.max_pb = np.full(shape, -np.inf)
         self.max_p_rel = np.full(shape, -np.inf)
         self.n_reached = 0  # cells with max_depth > threshold, kept by ``_fold_peaks``
+        self.pairs = None  # the physics' kept pairs (``share_pairs``), for the gridding lengths
         self.last: dict = {}
         self.rows: list[dict] = []
         self.last_snap: dict | None = None
@@ -116,6 +117,12 @@ class Recorder:
         self.n_reached += self.gridder.peaks(self.threshold, self.max_depth, self.max_speed, self.max_pb,
                                              self.max_p_rel)
 
+    def share_pairs(self, pairs) -> None:
+        """``pairs()``: the pairs the time loop's last depth pass kept (``rhs.Mixture.support_pairs``),
+        which ``step`` is called right after, at the same state and in its node order, so the
+        gridding lengths read them where they are exact (``Gridder.lengths``)."""
+        self.pairs = pairs
+
     def step(self, P, rhs0, t: float) -> None:
         """Every time step: fold the nodes' state into the peak rasters (not only at output times)."""
         act = P.active & (P.H > 0)
@@ -126,7 +133,8 @@ class Recorder:
         else:
             p_rel = np.zeros(P.n)
         pore = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
-        self.gridder.accumulate(P.x, P.vol, P.hsm, rhs0.speed, P.pb, p_rel, act, pore)
+        self.gridder.accumulate(P.x, P.vol, P.hsm, rhs0.speed, P.pb, p_rel, act, pore,
+                                None if self.pairs is None else self.pairs())
         self._fold_peaks()
         self._stepped_t = t
 

@@ -282,6 +282,14 @@ class Mixture:
         self.phase = np.ascontiguousarray(self.phase[perm])
         self.nl.n = -1
 
+    def support_pairs(self) -> tuple:
+        """The pairs the last evaluation's depth pass kept (every active pair inside the kernel
+        support, same phase in two-phase runs): ``(off, cnt, pj, pdx, pdy, sup)``, node i's at
+        ``off[i] : off[i] + cnt[i]`` (``sph.depth``). Valid for the positions of that evaluation;
+        the arrays are the scratch's own, overwritten by the next."""
+        s = self.scratch
+        return self.nl.off, s.cnt, s.pj, s.pdx, s.pdy, float(self.sup)
+
     def accept(self, P, rhs: Rhs):
         """Stage 1 of a step becomes the state: its depth, and its plain summation as the
         Shepard weights of the next evaluations (one pass, lagged)."""

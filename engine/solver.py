@@ -371,6 +371,8 @@ def _simulate(P, terrain, walls, phys, num, end_time, output_interval, on_output
     steps = pipeline(model, P, phys, num, terrain, walls, erosion)
     loads = [s for s in steps if isinstance(s, OverburdenLoad)]  # the pore models' height source
     observe = Observer(phys, num, end_time, output_interval, on_output)
+    if hasattr(on_output, "share_pairs"):  # the recorder's gridding lengths read the depth pass's pairs
+        on_output.share_pairs(model.support_pairs)
     rule = TIME_STEP_RULES[num.time_step]
     rhs0 = model.stages[0]
     sort = P.n >= SORT_MIN_NODES

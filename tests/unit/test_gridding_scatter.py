@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from engine import gridding, neighbours
+from engine import gridding, neighbours, sph
 from engine.kernels import SUPPORT, W
 
 
@@ -82,7 +82,12 @@ def test_scatter_equals_the_plain_double_loop(kernel_id, dim):
 
 
 @pytest.mark.parametrize("dim", [1, 2])
-def test_grid_lengths_equal_the_brute_force_kth_nearest(dim):
+@pytest.mark.parametrize("via", ["ring", "pairs"])
+def test_grid_lengths_equal_the_brute_force_kth_nearest(dim, via):
+    """``via = "pairs"``: the pairs the physics' depth pass keeps (``sph.depth`` over a neighbour
+    list built at positions the nodes have since moved from, within its skin) serve the nodes they
+    can (``lengths_from_pairs``) and the ring search the rest (the strays): the same lengths, bit
+    for bit."""
     rng = np.random.default_rng(3 + dim)
     n = 300
     x = np.zeros((n, 2))
@@ -94,9 +99,22 @@ def test_grid_lengths_equal_the_brute_force_kth_nearest(dim):
     group = (rng.random(n) > 0.5).astype(np.int8)  # two phases: the spacing is counted within a node's own
     k, factor, floor = gridding.NEAREST[dim], 1.3, 2.0
     out = np.empty(n)
+    todo = np.ones(n, np.bool_)
+    if via == "pairs":
+        nl = neighbours.VerletList(SUPPORT[0], 0.2, np.zeros((0, 4)))
+        nl.rebuild(x, np.zeros_like(x), hsm, active)
+        x = x + rng.uniform(-0.1, 0.1, x.shape) * (dim == 2 or np.array([1.0, 0.0]))
+        assert nl.valid(x, hsm, active)
+        m = nl.n_pairs
+        cnt, pj, pdx, pdy, pdw = np.zeros(n, np.int64), np.zeros(m, np.int32), np.zeros(m), np.zeros(m), np.zeros(m)
+        sph.depth(x, np.ones(n), np.ones(n), hsm, active, n, 0, dim, False, 1.0, nl.off, nl.nbr, np.zeros(n),
+                  np.zeros(n), cnt, pj, pdx, pdy, pdw)
+        left = gridding.lengths_from_pairs(hsm, active, group, k, factor, floor, nl.off, cnt, pj, pdx, pdy, nl.sup,
+                                           out, todo)
+        assert 0 < left < active.sum() and left == todo.sum()  # both paths serve nodes
     cl = neighbours.build(x, max(float(hsm[active].max()), floor), active)
     gridding.grid_lengths(x, hsm, active, group, k, factor, floor, cl.start, cl.index, cl.xmin, cl.ymin, cl.size, cl.ncx,
-                          cl.ncy, out)
+                          cl.ncy, out, todo)
     ia = np.flatnonzero(active)
     for i in range(n):
         if not active[i]:
