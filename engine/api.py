@@ -107,6 +107,7 @@ def simulate_scenario(scn: Scenario, base_dir=None, progress=None, sink=None):
     rec.erosion = ero
     res = simulate(P, scene.terrain, scene.walls, phys, num, end, scn.scenario.output_interval,
                    on_output=rec, progress=_prog, erosion=ero)
+    rec.join()
     return scene, rec, res, choice
 
 

@@ -21,7 +21,7 @@ from numba import njit
 from engine.erosion_laws import erosion_rate
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _demand(x, v, hn, speed, grad, cos, area, active, solid, law_id, params, dt,
             x0, y0, dx, dy, ny, nx, cell_of, dv, demand):
     """Per node the wanted volume dv[i] and per cell the summed demand (m3)."""
@@ -47,7 +47,7 @@ def _demand(x, v, hn, speed, grad, cos, area, active, solid, law_id, params, dt,
         demand[c] += dv[i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _apply(dv, cell_of, demand, cells, avail_vol, taken):
     """Cap each node's dv where its cell's demand exceeds what the cell has left
     (``avail_vol[k]`` for the flat cell ``cells[k]``, sorted); ``taken`` per flat cell."""

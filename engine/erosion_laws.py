@@ -35,7 +35,7 @@ E0 = EROSION.first
 # --------------------------------------------------------------------------- none
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def erosion_none(hn, speed, tan_theta, params):
     return 0.0
 
@@ -51,7 +51,7 @@ def hungr_Es(V0: float, Vf: float, l: float) -> float:
     return math.log(Vf / V0) / l
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def erosion_hungr(hn, speed, tan_theta, params):
     return params[E0] * hn * speed
 
@@ -59,14 +59,14 @@ def erosion_hungr(hn, speed, tan_theta, params):
 # --------------------------------------------------------------------------- egashira
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def egashira_tan_theta_e(params):
     """``tan(theta_e)`` of eq. 2.119."""
     buoy = (params[0] - params[1]) * params[E0 + 2]
     return buoy / (buoy + params[1]) * params[E0 + 3]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def erosion_egashira(hn, speed, tan_theta, params):
     te = egashira_tan_theta_e(params)
     if not tan_theta > te:
@@ -78,7 +78,7 @@ def erosion_egashira(hn, speed, tan_theta, params):
 # --------------------------------------------------------------------------- blanc
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def erosion_blanc(hn, speed, tan_theta, params):
     if not tan_theta > 0.0:
         return 0.0
@@ -99,7 +99,7 @@ EGASHIRA = _ID["egashira"]
 BLANC = _ID["blanc"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def erosion_rate(law_id, hn, speed, tan_theta, params):
     """Dispatch by ``law_id`` (the ids of ``engine.law_params.EROSION``): the erosion rate e_R (m/s)."""
     if law_id == NO_EROSION:

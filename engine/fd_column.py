@@ -51,7 +51,7 @@ discrete operator above, ``S`` the source increment of the step)::
 Columns with ``h_new < H_MIN`` (1 micrometre) are set to their equilibrium (zero, or the
 drained linear profile ``-rho_w g_n h_new (1 - zeta)``) and skipped.
 
-All kernels are Numba ``@njit(cache=True)``, gather-only over nodes, and write into
+All kernels are Numba ``@njit(cache=True, nogil=True)``, gather-only over nodes, and write into
 ``out=`` arrays.
 """
 
@@ -78,7 +78,7 @@ FTCS_MAX_SUB = 64
 _CHUNK = 64
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _explicit_rhs(p_row, r_exp, s_h, s_n, drained, p_base, dz, d):
     """d = p_old + r_exp L p_old + S on rows 0..nz-2 (row 0 replaced by p_base if drained).
 
@@ -98,7 +98,7 @@ def _explicit_rhs(p_row, r_exp, s_h, s_n, drained, p_base, dz, d):
         d[k] = pk + r_exp * (p_row[k - 1] - 2.0 * pk + pup) + s_h * (1.0 - k * dz) + s_n
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _thomas_into(r_imp, drained, cp, d, out_row):
     """Solve (I - r_imp L) x = d on rows 0..nz-2 with x[nz-1] = 0 (Thomas); write out_row.
 
@@ -126,7 +126,7 @@ def _thomas_into(r_imp, drained, cp, d, out_row):
         out_row[k] = x
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _column_step(
     p_row,
     hn_old,
@@ -194,7 +194,7 @@ def _column_step(
         _thomas_into(theta_i * r, drained, cp, d, out_row)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def fd_step(
     p,
     hn_old,
@@ -282,7 +282,7 @@ def fd_step(
             )
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def basal_excess(p, out):
     """Basal excess pore pressure ``Delta p_w^b = p[:, 0]`` (Pa) into ``out`` (N,).
 
@@ -292,7 +292,7 @@ def basal_excess(p, out):
         out[i] = p[i, 0]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def basal(p):
     """Basal excess pore pressure ``p[:, 0]`` (Pa) as a new (N,) array."""
     out = np.empty(p.shape[0])
@@ -300,7 +300,7 @@ def basal(p):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ftcs_stable_dt(hn, c_v, nz):
     """Largest stable FTCS step (s): ``min_i h_i^2 dzeta^2 / (2 c_v,i)``.
 
@@ -316,7 +316,7 @@ def ftcs_stable_dt(hn, c_v, nz):
     return best
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def init_profile(pb, nz, out):
     """Quarter-cosine column ``p(zeta) = pb cos(pi zeta / 2)`` (eq. 4.56-4.57) into ``out``.
 
@@ -333,7 +333,7 @@ def init_profile(pb, nz, out):
 INIT_PROFILES = {"linear": 0, "cosine": 1, "uniform": 2}
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def init_column(pb, nz, kind, out):
     """The initial excess pore pressure through the depth from its basal value ``pb``:
     ``kind`` 0 linear ``pb (1 - zeta)`` (the excess ``p_rel rho' g (h - z)`` of a mixture

@@ -44,7 +44,7 @@ ISOLATED = 4.0  # the spacing search radius, in units of max(h_sm, dx)
 NEAREST = {1: 1, 2: 3}  # k: the neighbours of a node on a lattice's straight edge
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def lengths_from_pairs(hsm, active, group, k, factor, floor, off, cnt, pj, pdx, pdy, sup, out, todo):
     """``grid_lengths`` from the pairs the last depth pass kept (``sph.depth``: node i's pairs at
     ``off[i] : off[i] + cnt[i]``, neighbour ``pj``, ``x_i - x_j`` = ``pdx, pdy``; indices >= n are
@@ -89,7 +89,7 @@ def lengths_from_pairs(hsm, active, group, k, factor, floor, off, cnt, pj, pdx, 
     return left
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def grid_lengths(x, hsm, active, group, k, factor, floor, start, index, xmin, ymin, size, ncx, ncy, out, todo):
     """out_j = max(hsm_j, factor d_j, floor), d_j the distance to the k-th nearest active
     node of the same ``group`` (the phase: a solid node's spacing is its solid neighbours', not
@@ -179,7 +179,7 @@ def _shape(kernel_id, q):
     return w_q(kernel_id, q)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def _row2(a, v, rx0, dx, ry2, inv_b, nrm, s, kernel_id):
     """One row of one node's cells (``a``, ``v``: the row's slices of the sums, from the cell at x
     offset ``rx0`` from the node): a += w, v += w s, w = nrm f(|r| / b). The slices start at 0,
@@ -191,7 +191,7 @@ def _row2(a, v, rx0, dx, ry2, inv_b, nrm, s, kernel_id):
         v[k] += w * s
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def _row5(a, v, c, d, e, rx0, dx, ry2, inv_b, nrm, s, p, pr, kernel_id):
     """``_row2`` with the pore sums: c += w, d += w p, e += w pr."""
     for k in range(a.shape[0]):
@@ -204,7 +204,7 @@ def _row5(a, v, c, d, e, rx0, dx, ry2, inv_b, nrm, s, p, pr, kernel_id):
         e[k] += w * pr
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, dx, dy, tile, mark, tiles,
             n_prev, Wa, Sv, Wp, Sp, Sr, pressures):
     """Clear the tiles of the previous call (``tiles[:n_prev]``, flat indices ``ty * ntx + tx``
@@ -286,7 +286,7 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def update_peaks(tiles, n, tile, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, threshold,
                  max_depth, max_speed, max_pb, max_p_rel):
     """The running maxima over the listed tiles (``scatter``): depth everywhere; speed where the
@@ -324,7 +324,7 @@ def update_peaks(tiles, n, tile, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, thres
     return grown
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def clear_tiles(tiles, n, tile, a, b, c, d, e):
     """Zero the listed tiles (flat indices, as ``scatter``) of five full-size grids."""
     ny, nx = a.shape
@@ -341,7 +341,7 @@ def clear_tiles(tiles, n, tile, a, b, c, d, e):
                 e[iy, ix] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fill_fields(tiles, n, tile, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, depth, speed, pb, p_rel, pore_depth):
     """The cell values of the listed tiles (the module's formulas) into zeroed full-size grids:
     normal depth, volume-weighted speed and pore pressures (zero where the depth is below
@@ -440,12 +440,16 @@ class Gridder:
                      cl.xmin, cl.ymin, cl.size, cl.ncx, cl.ncy, b, todo)
         return b
 
-    def accumulate(self, x, vol, hsm, speed, pb, p_rel, active, pore, pairs=None) -> bool:
+    def accumulate(self, x, vol, hsm, speed, pb, p_rel, active, pore, pairs=None, b=None) -> bool:
         """Scatter the nodes into the sums; False when no node is active (nothing gridded).
-        ``pairs``: as ``lengths``."""
+        ``pairs``: as ``lengths``; ``b``: the gridding lengths already made (``lengths`` over
+        ``active & (vol > 0)``), so that the scatter needs nothing of the gridder but its sums
+        (``Recorder`` runs it beside the time loop)."""
         act = active & (vol > 0)
         ter = self.ter
-        if not act.any():
+        if b is not None:
+            pass
+        elif not act.any():
             b = np.zeros(x.shape[0])
         else:
             b = self.lengths(x, hsm, act, pore, pairs)

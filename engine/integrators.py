@@ -48,7 +48,7 @@ TABLEAUX = {
 TIME_STEP_RULES = {"lagrangian": 0, "thesis": 1}
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def stage(x0, v0, Vst, Ast, Fst, Dst, coef, nst, dt, derivs, tx0, ty0, tdx, tdy, active, dim,
           xo, vo, dH):
     """x, v of a stage (or the step, with the weights b): x0 + dt sum_j c_j V_j and the
@@ -128,7 +128,7 @@ class Stepper:
         return self.xn, self.vn, self.dH
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def time_step(hsm, gp, H_mix, speed, vrel, a, active, rule):
     """The stable step before the CFL number (see the module docstring for the rules)."""
     dt = math.inf

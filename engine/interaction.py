@@ -32,7 +32,7 @@ from engine.law_params import DRAG
 Q0 = DRAG.first
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _check_porosity(por):
     if not (0.0 < por < 1.0):
         raise ValueError("porosity n must be in (0, 1)")
@@ -41,7 +41,7 @@ def _check_porosity(por):
 # --------------------------------------------------------------------------- darcy
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def drag_darcy(por, params):
     _check_porosity(por)
     K = params[Q0]
@@ -53,7 +53,7 @@ def drag_darcy(por, params):
 # --------------------------------------------------------------------------- anderson-jackson
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def drag_anderson_jackson(por, params):
     _check_porosity(por)
     v_t = params[Q0]
@@ -65,7 +65,7 @@ def drag_anderson_jackson(por, params):
 # --------------------------------------------------------------------------- kozeny-carman
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def drag_kozeny_carman(por, params):
     _check_porosity(por)
     K0 = params[Q0]
@@ -87,7 +87,7 @@ ANDERSON_JACKSON = _ID["anderson_jackson"]
 KOZENY_CARMAN = _ID["kozeny_carman"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def drag_coeff(law_id, por, params):
     """Dispatch by ``law_id`` (the ids of ``engine.law_params.DRAG``): the drag coefficient C (kg/m3/s)."""
     if law_id == DARCY:
@@ -99,7 +99,7 @@ def drag_coeff(law_id, por, params):
     return np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def equivalent_K(por, V_T, m, rho_s, rho_w):
     """Hydraulic conductivity (m/s) for which Darcy equals Anderson-Jackson (docs/model.md section 5):
     ``K = n^(m+1) V_T rho_w / ((1-n)(rho_s - rho_w))``."""
@@ -112,7 +112,7 @@ def equivalent_K(por, V_T, m, rho_s, rho_w):
 
 
 # --------------------------------------------------------------------------- stiff-safe update
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def relax_rate(m_s, m_w, C_vol, hn_mix=1.0):
     """``1/tau = C h (1/m_s + 1/m_w)`` (1/s), the decay rate of ``v_w - v_s`` under the drag.
 
@@ -122,7 +122,7 @@ def relax_rate(m_s, m_w, C_vol, hn_mix=1.0):
     return C_vol * hn_mix * (1.0 / m_s + 1.0 / m_w)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def relax_pair(v_s, v_w, m_s, m_w, C_vol, dt, hn_mix=1.0):
     """Apply the drag exactly over ``dt`` to one velocity component of a solid-fluid pair.
 
@@ -145,7 +145,7 @@ def relax_pair(v_s, v_w, m_s, m_w, C_vol, dt, hn_mix=1.0):
     return v_mix - (m_w / mass) * w, v_mix + (m_s / mass) * w
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def relax_pair_2d(v_s, v_w, m_s, m_w, C_vol, dt, hn_mix=1.0):
     """``relax_pair`` for velocity vectors (arrays of shape (2,), or any length), in place:
     ``v_s`` and ``v_w`` are overwritten with their values after the step."""

@@ -37,7 +37,7 @@ class CellList:
         return self.start, self.index, self.xmin, self.ymin, self.size, self.ncx, self.ncy, self.reach
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bin(x, active, xmin, ymin, size, ncx, ncy):
     n = x.shape[0]
     cell = np.empty(n, np.int64)
@@ -114,7 +114,7 @@ def _scan(i, x, hsm, sup, skin, hsm_max, start, index, xmin, ymin, size, ncx, nc
     return c
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, nogil=True, cache=True)
 def _verlet_fill(x, hsm, nreal, active, sup, skin, hsm_max, start, index, xmin, ymin, size, ncx, ncy,
                  cap, buf, counts):
     """One pass: node i's list into buf[i cap : i cap + cap] and its length into counts[i]
@@ -127,7 +127,7 @@ def _verlet_fill(x, hsm, nreal, active, sup, skin, hsm_max, start, index, xmin, 
                           buf, i * cap, cap)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _compact(buf, counts, cap, n, off):
     """The padded lists of ``_verlet_fill`` packed in place into CSR form (off[i] <= i cap)."""
     off[0] = 0
@@ -141,7 +141,7 @@ def _compact(buf, counts, cap, n, off):
                 buf[o + c] = buf[b + c]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _drift(x, x_ref, hsm, hsm_ref, active, n, sup, use_mean):
     """Largest d_i = |dx_i - u| + sup max(h_i - h_ref_i, 0) / 2 over the active nodes."""
     ux = 0.0
@@ -185,7 +185,7 @@ def wall_frame(walls, w):
     return ax_, ay_, tx, ty, L
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ghost_sources(x, hsm, active, nreal, walls, sup, skin):
     """Wall ghosts of the real nodes within ``sup h_i + skin`` of a wall segment: returns
     (src, wall) — the node mirrored and the wall index of every ghost."""
@@ -221,7 +221,7 @@ def ghost_sources(x, hsm, active, nreal, walls, sup, skin):
     return src[:n], wid[:n]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def mirror_ghosts(x, v, hsm, nreal, src, wid, walls, sup, x_ext, v_ext, active_ext):
     """Ghost g = nreal + k: the mirror image of node src[k] across wall wid[k], its normal
     velocity reversed (free slip); active while the node lies within ``sup h`` of the wall."""
@@ -334,7 +334,7 @@ class VerletList:
         return int(self.off[-1])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def all_pairs(x, nq, radius, active):
     """O(N^2) oracle: all (i, j), i < nq, j != i, both active, |x_i - x_j| < radius[i]."""
     n = x.shape[0]

@@ -19,6 +19,8 @@ into ``snapshots.nc``; ``CollectingSink`` keeps them in memory (tests, figures).
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -61,6 +63,32 @@ class CollectingSink(FrameSink):
             self.profiles.append({"t": t, **profile})
 
 
+# Runs of at least this many nodes grid their peak rasters beside the time loop where a core is
+# free (``Recorder``): avaAlr (1643 nodes, 6116 steps) 34.9 -> 26.5 s; below it the hand-over
+# costs more than it hides (Yu Tung-like at screening, 140 nodes: 0.9 -> 1.5 s; the incline, 320
+# nodes: 1.3 -> 1.4 s; docs/accuracy-vs-cost.md).
+OVERLAP_MIN_NODES = 1000
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    """One thread, shared by the recorders of a process, that grids the peak rasters beside the
+    time loop."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="runout-peaks")
+    return _POOL
+
+
+def cores() -> int:
+    """The CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 class Recorder:
     """Accumulates what the output files need, from the solver's ``on_output`` snapshots.
 
@@ -70,7 +98,15 @@ class Recorder:
 
     def __init__(self, ter: Terrain, dim: int, kernel_id: int, origin, threshold: float,
                  rho_b: float, generated: bool, kernel_scale: float = 1.0, sink: FrameSink | None = None,
-                 smoothing_factor: float = 1.3):
+                 smoothing_factor: float = 1.3, overlap: bool | None = None):
+        """``overlap``: grid the peak rasters of a step on a second thread while the time loop
+        computes the next (the gridding kernels and the physics release the GIL); None: decided
+        at the first step, where the process has a core beside the physics' threads and the run
+        has at least ``OVERLAP_MIN_NODES`` nodes. The results are the same either way: the
+        footprint the stop rule reads is the one through the step before, in both."""
+        self.overlap = overlap
+        self._pending = None  # the step being gridded on the second thread
+        self._shown = 0  # the footprint through the step before the last ``step``
         self.kernel_scale = kernel_scale
         self.gridder = Gridder(ter, dim, kernel_id, kernel_scale, smoothing_factor)
         self.ter = ter
@@ -103,6 +139,7 @@ class Recorder:
         time the solver has just called ``step`` on the same state: its sums are used as they are.
         The arrays are the gridder's own (``Gridder.fields``): the next call overwrites them, so a
         caller that keeps a frame copies it (``CollectingSink`` does)."""
+        self.join()
         if snap["t"] == self._stepped_t:
             return self.gridder.fields()
         act = snap["active"] & (snap["H"] > 0)
@@ -116,6 +153,16 @@ class Recorder:
     def _fold_peaks(self):
         self.n_reached += self.gridder.peaks(self.threshold, self.max_depth, self.max_speed, self.max_pb,
                                              self.max_p_rel)
+
+    def join(self) -> None:
+        """Wait for the step being gridded beside the time loop (re-raising what it raised)."""
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
+    def _grid_step(self, x, vol, hsm, speed, pb, p_rel, act, pore, b) -> None:
+        self.gridder.accumulate(x, vol, hsm, speed, pb, p_rel, act, pore, b=b)
+        self._fold_peaks()
 
     def share_pairs(self, pairs) -> None:
         """``pairs()``: the pairs the time loop's last depth pass kept (``rhs.Mixture.support_pairs``),
@@ -133,17 +180,33 @@ class Recorder:
         else:
             p_rel = np.zeros(P.n)
         pore = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
-        self.gridder.accumulate(P.x, P.vol, P.hsm, rhs0.speed, P.pb, p_rel, act, pore,
-                                None if self.pairs is None else self.pairs())
-        self._fold_peaks()
+        # the gridding lengths here (they read the depth pass's pairs, which the next evaluation
+        # overwrites); the scatter and the fold, on copies, beside the next step's physics
+        gact = act & (P.vol > 0)
+        if gact.any():
+            b = self.gridder.lengths(P.x, P.hsm, gact, pore, None if self.pairs is None else self.pairs()).copy()
+        else:
+            b = np.zeros(P.n)
+        self.join()
+        self._shown = self.n_reached
+        if self.overlap is None:
+            import numba
+
+            self.overlap = P.n >= OVERLAP_MIN_NODES and cores() > numba.get_num_threads()
+        args = (P.x.copy(), P.vol.copy(), P.hsm, rhs0.speed.copy(), P.pb.copy(), p_rel, act, pore, b)
+        if self.overlap:
+            self._pending = _pool().submit(self._grid_step, *args)
+        else:
+            self._grid_step(*args)
         self._stepped_t = t
 
     # ------------------------------------------------------------------ per output time
     def footprint_cells(self) -> int:
         """Cells whose peak depth has exceeded the front threshold so far (the stop rule
         ``energy_and_front`` watches it grow): a count kept as the peaks are folded, so reading it
-        costs nothing on the raster's scale."""
-        return self.n_reached
+        costs nothing on the raster's scale; through the step before the last ``step`` (that
+        step may still be gridding beside the time loop), with or without ``overlap``."""
+        return self._shown
 
     def front_distance(self, x: np.ndarray) -> np.ndarray:
         if self.generated or self.dim == 1:

@@ -44,7 +44,7 @@ P0 = RHEOLOGY.first
 # --------------------------------------------------------------------------- frictional
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_frictional(hn, speed, pb, cos_theta, params):
     rho_b = params[1]
     g = params[2]
@@ -58,7 +58,7 @@ def tau_frictional(hn, speed, pb, cos_theta, params):
 # --------------------------------------------------------------------------- voellmy
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_voellmy(hn, speed, pb, cos_theta, params):
     rho = params[0]
     g = params[2]
@@ -66,7 +66,7 @@ def tau_voellmy(hn, speed, pb, cos_theta, params):
     return tau_frictional(hn, speed, pb, cos_theta, params) + rho * g * speed * speed / xi
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def _s_basal(hn, pb, cos_theta, params):
     """Basal frictional strength ``max(rho_b g h cos - p_b, 0) tan(phi)`` (eq. 2.97, 2.102)."""
     return tau_frictional(hn, 0.0, pb, cos_theta, params)
@@ -75,7 +75,7 @@ def _s_basal(hn, pb, cos_theta, params):
 # --------------------------------------------------------------------------- newtonian
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_newtonian(hn, speed, pb, cos_theta, params):
     return 3.0 * params[P0] * speed / hn
 
@@ -83,7 +83,7 @@ def tau_newtonian(hn, speed, pb, cos_theta, params):
 # --------------------------------------------------------------------------- bagnold
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_bagnold(hn, speed, pb, cos_theta, params):
     r = speed / hn
     return 6.25 * params[P0] * params[P0 + 1] * r * r  # 25/4 mu_B sin(phi_B) (vbar/h)^2
@@ -99,7 +99,7 @@ def tau_bagnold(hn, speed, pb, cos_theta, params):
 BINGHAM_ECON_MAX_REL_ERR = 0.0517  # of tau_B, at a = 0
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def bingham_eta(a, exact):
     """Relative plug height eta in (0, 1] for ``a = 6 mu vbar / (tau_y h) >= 0``."""
     if a < 0.0:
@@ -127,7 +127,7 @@ def bingham_eta(a, exact):
     return eta
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_bingham(hn, speed, pb, cos_theta, params):
     tau_y = params[P0]
     a = 6.0 * params[P0 + 1] * speed / (tau_y * hn)
@@ -137,14 +137,14 @@ def tau_bingham(hn, speed, pb, cos_theta, params):
 # --------------------------------------------------------------------------- herschel-bulkley
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def _log1pexp(u):
     if u > 30.0:
         return u + math.log1p(math.exp(-u))
     return math.log1p(math.exp(u))
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def _hb_residual(u, q, log_a):
     """log f(y) - log A with y = e^u, f = y^(q+1) ((q+1) y + q + 2) / (1 + y)^2; and d/du."""
     y = math.exp(u)
@@ -154,7 +154,7 @@ def _hb_residual(u, q, log_a):
     return g, dg
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_herschel_bulkley(hn, speed, pb, cos_theta, params):
     tau_y = params[P0]
     K = params[P0 + 1]
@@ -193,7 +193,7 @@ def tau_herschel_bulkley(hn, speed, pb, cos_theta, params):
 # --------------------------------------------------------------------------- frictional-viscous
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_frictional_viscous(hn, speed, pb, cos_theta, params):
     m = params[P0 + 2]
     return _s_basal(hn, pb, cos_theta, params) + params[P0 + 1] * (
@@ -203,7 +203,7 @@ def tau_frictional_viscous(hn, speed, pb, cos_theta, params):
 # --------------------------------------------------------------------------- manning
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_manning(hn, speed, pb, cos_theta, params):
     n = params[P0]
     return params[0] * params[2] * n * n * speed * speed / hn ** (1.0 / 3.0)
@@ -212,13 +212,13 @@ def tau_manning(hn, speed, pb, cos_theta, params):
 # --------------------------------------------------------------------------- perzyna
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_perzyna(hn, speed, pb, cos_theta, params):
     s_B = _s_basal(hn, pb, cos_theta, params)
     return s_B * (1.0 + (2.0 * params[P0 + 1] * speed / hn) ** (1.0 / params[P0 + 2]))
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, nogil=True, fastmath=False)
 def tau_perzyna_variant(hn, speed, pb, cos_theta, params):
     s_B = _s_basal(hn, pb, cos_theta, params)
     big_n = params[P0 + 2]
@@ -253,7 +253,7 @@ PERZYNA = _ID["perzyna"]
 PERZYNA_VARIANT = _ID["perzyna_variant"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def basal_tau(law_id, hn, speed, pb, cos_theta, params):
     """Dispatch by ``law_id`` (the ids of ``engine.law_params.RHEOLOGY``)."""
     if law_id == FRICTIONAL:
@@ -279,7 +279,7 @@ def basal_tau(law_id, hn, speed, pb, cos_theta, params):
     return np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def yield_stress(law_id, hn, pb, cos_theta, params):
     """Stress the law holds at zero speed (Pa): what the friction the solver applies
     (``basal_tau`` at the node's speed, never reversing it within a step) amounts to once a

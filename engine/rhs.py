@@ -37,7 +37,7 @@ from engine.terrain import sample_point
 
 
 # --------------------------------------------------------------------------- kernels
-@njit(parallel=True, fastmath=True, cache=True)
+@njit(parallel=True, nogil=True, fastmath=True, cache=True)
 def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
                      law_ids, params, rho_f, phase, buoy_H, rho_w, drained_grid,
                      gp, fg, f, hn, cos, speed, grad, gn, drained):
@@ -112,7 +112,7 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
             f[i] = 0.0
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def combine(acc_p, fg, grad, active, dim, out):
     """a = (I - G G^T/(1+|G|^2)) (F_pressure + F_gravity); in 1D the cross-slope part is 0."""
     for i in range(acc_p.shape[0]):
@@ -129,7 +129,7 @@ def combine(acc_p, fg, grad, active, dim, out):
         out[i, 1] = 0.0 if dim == 1 else gy - k * zy
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fill_real(v, vol, hsm, Hsum_lag, active, n, v_ext, vol_ext, hsm_ext, inv_ext, active_ext):
     """The real nodes' part of the ghost-extended arrays, with the Shepard weights
     inv_j = M_j / H_j of the lagged plain summation (0 where it is 0)."""
@@ -149,7 +149,7 @@ def copy_ghosts(src, n, *arrays):
         np.take(a, src, out=a[n:n + ng], mode="clip")  # clip: unbuffered, the indices are valid
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def wave_speed(gp, H_ext, n, src, gp_ext, cw_ext):
     """gp_ext, cw_ext over real nodes and ghosts: g_p and sqrt(g_p H) (a ghost takes its node's g_p)."""
     for i in range(n):

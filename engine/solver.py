@@ -207,7 +207,7 @@ def tail_speed(speed: np.ndarray, vol: np.ndarray, active: np.ndarray, frac: flo
     return float(sp[o[min(int(np.searchsorted(c, frac * c[-1])), sp.size - 1)]])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _observe(vol, speed, a, H, active):
     """(kinetic energy / rho, active volume, volume faster than 0.1 m/s, all finite)."""
     ke = 0.0

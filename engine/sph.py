@@ -19,7 +19,7 @@ from engine.kernels import W, W_dW, support
 from engine.neighbours import wall_frame
 
 
-@njit(parallel=True, fastmath=True, cache=True)
+@njit(parallel=True, nogil=True, fastmath=True, cache=True)
 def depth(x, vol, inv, hsm, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
           H, Hsum, cnt, pj, pdx, pdy, pdw):
     """H = sum_j M_j W_ij / sum_j inv_prev_j W_ij (Shepard, eq. 4.80) or the plain sum
@@ -70,7 +70,7 @@ def depth(x, vol, inv, hsm, active, nreal, kernel_id, dim, shepard, scale, off, 
             H[i] = num * scale
 
 
-@njit(parallel=True, fastmath=True, cache=True)
+@njit(parallel=True, nogil=True, fastmath=True, cache=True)
 def pressure_forces(v, vol, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, pdx, pdy, pdw,
                     acc, dHdt, vrel):
     """acc[i] = -sum_j M_j (P_i/H_i^2 + P_j/H_j^2 + Pi_ij) gradW_ij (generalized plan force)
@@ -127,7 +127,7 @@ def pressure_forces(v, vol, H, hsm, gp, cw, active, nreal, alpha, off, cnt, pj, 
         vrel[i] = math.sqrt(vr)
 
 
-@njit(parallel=True, fastmath=True, cache=True)
+@njit(parallel=True, nogil=True, fastmath=True, cache=True)
 def mix_velocities(x, v, vol, H, hsm, active, phase, nreal, kernel_id, dim, c_lat, dt, off, nbr, out):
     """Velocity mixing, implicit over dt (the sub-grid lateral momentum exchange):
 
@@ -180,7 +180,7 @@ def mix_velocities(x, v, vol, H, hsm, active, phase, nreal, kernel_id, dim, c_la
         out[i, 1] = (vyi + f * by) / (1.0 + f)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def enforce_walls(x_old, x_new, v, active, walls):
     """Particles that crossed a wall segment within the step are put back and lose the
     velocity component into the wall (no flow through walls)."""

@@ -30,7 +30,7 @@ class Increment:
     v0: np.ndarray | None = None  # (N, 2) velocities at the start of the step (the drag's forcing)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cosine_update(pb, hn, dH, cos, gp, c_v, rho_b, rho_w, drained, dt, phase_mask, out):
     """Quarter-cosine pore pressure (eq. 4.63), integrated exactly over dt:
     d(dp_b)/dt = rho' g_p dH/dt - beta dp_b,  beta = pi^2 c_v / (4 h^2); 0 where

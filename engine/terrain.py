@@ -135,7 +135,7 @@ def sample_point(d, x0, y0, dx, dy, px, py, out):
         out[k] = a * (1 - ty) + b * ty
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sample_many(d, x0, y0, dx, dy, x, out):
     tmp = np.empty(6)
     for i in range(x.shape[0]):

@@ -48,7 +48,7 @@ from engine.interaction import drag_coeff, relax_rate
 from engine.kernels import W, W_dW, support
 
 
-@njit(parallel=True, fastmath=True, cache=True)
+@njit(parallel=True, nogil=True, fastmath=True, cache=True)
 def depth2(x, v, vol, inv, hsm, phase, pbar, active, nreal, kernel_id, dim, shepard, scale, off, nbr,
            H, Hsum, H_oth, v_oth, pbar_oth, cnt, pj, pdx, pdy, pdw):
     """Own-phase (Shepard) depth, the other phase's depth, velocity and basal excess pore
@@ -114,7 +114,7 @@ def depth2(x, v, vol, inv, hsm, phase, pbar, active, nreal, kernel_id, dim, shep
             pbar_oth[i] = opbar / on
 
 
-@njit(parallel=True, fastmath=True, cache=True)
+@njit(parallel=True, nogil=True, fastmath=True, cache=True)
 def forces2(v, vol, H, hsm, Pd, na, active, nreal, alpha, cw, off, cnt, pj, pdx, pdy, pdw,
             acc, dHdt, vrel, gradn):
     """Own-phase symmetric pressure force with P/H^2 = Pd, viscosity, continuity, grad(n_a),
@@ -171,7 +171,7 @@ def forces2(v, vol, H, hsm, Pd, na, active, nreal, alpha, cw, off, cnt, pj, pdx,
         gradn[i, 1] = gny
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def fields2(H, H_oth, pbar, pbar_oth, phase, nreal, por0, H_mix, por, pbar_mix, buoy, na):
     """Per node of the two-phase model: mixture depth ``H_mix`` = h_s + h_w, porosity
     ``por`` n = h_w / h, the depth-averaged excess pore pressure of the phase pressures seen by
@@ -198,7 +198,7 @@ def fields2(H, H_oth, pbar, pbar_oth, phase, nreal, por0, H_mix, por, pbar_mix, 
         na[i] = 1.0 - por_i if s else por_i
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def pressure2(H, H_mix, por, pbar_mix, phase, gp, rho_s, rho_w, nreal, Pd, cw, coef):
     """P/H^2 of the own phase (thesis 3.4-3.5): ``1/2 g_p h / H_a -+ dp h n / (rho_a H_a^2)``,
     the wave speed sqrt(g_p h), and the coefficient of grad(n_a) in the interface term."""
@@ -241,7 +241,7 @@ def _kij(i, j, x, area, H_mix, por, hsm, kernel_id, dim, sup, law_id, dparams, s
     return C * 0.5 * (H_mix[i] + H_mix[j]) * area[i] * area[j] * W(kernel_id, math.sqrt(r2), hsm_ij, dim) * scale
 
 
-@njit(parallel=True, fastmath=False, cache=True)
+@njit(parallel=True, nogil=True, fastmath=False, cache=True)
 def drag_totals(x, area, H_mix, por, hsm, phase, active, nreal, kernel_id, dim, law_id, dparams, scale,
                 off, nbr, k_tot, pj, k_pair, cnt):
     """K_i = sum_j K_ij over the other phase's nodes j of node i's Verlet list (ghosts
@@ -269,7 +269,7 @@ def drag_totals(x, area, H_mix, por, hsm, phase, active, nreal, kernel_id, dim, 
         cnt[i] = c - off[i]
 
 
-@njit(parallel=True, fastmath=False, cache=True)
+@njit(parallel=True, nogil=True, fastmath=False, cache=True)
 def drag_fractions(mass, active, nreal, k_tot, dt, off, pj, k_pair, cnt, F_tot):
     """F_i = sum_j K_ij phi_ij / m_i: the fraction of the way node i moves toward its partners."""
     for i in prange(nreal):
@@ -289,7 +289,7 @@ def drag_fractions(mass, active, nreal, k_tot, dt, off, pj, k_pair, cnt, F_tot):
         F_tot[i] = s / mass[i]
 
 
-@njit(parallel=True, fastmath=False, cache=True)
+@njit(parallel=True, nogil=True, fastmath=False, cache=True)
 def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
     """Fmax_i = max over partners j of F_i + F_j (the pair limiter of drag_exchange)."""
     for i in prange(nreal):
@@ -307,7 +307,7 @@ def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
         F_max[i] = m
 
 
-@njit(parallel=True, fastmath=False, cache=True)
+@njit(parallel=True, nogil=True, fastmath=False, cache=True)
 def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G):
     """G[i] = the own-phase velocity gradient at node i, ``G[i, a, b] = d v_a / d x_b``, by the
     kernel-weighted least squares ``G = B M^-1`` with ``M = sum_j w_ij d_ij d_ij^T``,
@@ -370,7 +370,7 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
         G[i, 1, 1] = byx * ixy + byy * iyy
 
 
-@njit(parallel=True, fastmath=False, cache=True)
+@njit(parallel=True, nogil=True, fastmath=False, cache=True)
 def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check).
 
@@ -444,7 +444,7 @@ def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max,
         dv[i, 1] = jy / mass[i]
 
 
-@njit(parallel=True, fastmath=True, cache=True)
+@njit(parallel=True, nogil=True, fastmath=True, cache=True)
 def porosity_rate(x, v, vol, hsm, phase, active, nreal, H_mix, por, kernel_id, dim, scale, off, nbr, w, rate):
     """The skeleton's porosity rate at the solid nodes, from the fluid's flux through it.
 
@@ -505,7 +505,7 @@ def porosity_rate(x, v, vol, hsm, phase, active, nreal, H_mix, por, kernel_id, d
         rate[i] = -(1.0 - por[i]) * s * scale / H_mix[i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def step_mean_factor(por, phase, active, law_id, dparams, rho_s, rho_w, dt, out):
     """At the solid nodes, the mean over a step of the relative velocity under the drag over its
     value at the start: ``(1 - exp(-z)) / z`` with ``z = dt / tau``, ``1/tau = C(n) (1/((1-n)
