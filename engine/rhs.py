@@ -77,9 +77,20 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
         cos_i = 1.0 / math.sqrt(1.0 + g2)
         vx = v[i, 0]
         vy = v[i, 1]
+        vz = vx * zx + vy * zy
         curv = 0.0
         if curvature:
             curv = vx * vx * tmp[3] + 2.0 * vx * vy * tmp[4] + vy * vy * tmp[5]
+            # shallow-flow limit: the path's radius of curvature r_c = |V|^2 / (curv cos) is
+            # not below the normal depth h = H cos (a bed that turns within the flow depth is
+            # a step the depth-integrated flow cannot follow), |curv| <= |V|^2 / (H cos^2)
+            lim_den = H[i] * cos_i * cos_i
+            if lim_den > 0.0:
+                lim = (vx * vx + vy * vy + vz * vz) / lim_den
+                if curv > lim:
+                    curv = lim
+                elif curv < -lim:
+                    curv = -lim
         gn_i = (g + curv) * cos_i  # normal acceleration on the bed
         if gn_i < 0.0:
             gn_i = 0.0
@@ -90,7 +101,6 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
         hn_i = H[i] * cos_i
         hn[i] = hn_i
         cos[i] = cos_i
-        vz = vx * zx + vy * zy
         speed_i = math.sqrt(vx * vx + vy * vy + vz * vz)
         speed[i] = speed_i
         grad[i, 0] = zx
