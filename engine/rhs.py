@@ -12,7 +12,13 @@ so a mass on a plane of slope theta accelerates along the bed at ``g sin(theta)`
 bed carries the normal acceleration ``g_n = (g + v^T Hess v) cos(theta)`` (gravity plus
 the centripetal term of a curved path, thesis 2.3.6), and the depth-integrated pressure
 is ``P = 1/2 g_p H^2`` with ``g_p = g_n cos(theta)`` (the along-bed pressure gradient
-``-g cos(theta) dh/ds`` in normal depth ``h = H cos(theta)``). Friction ``f = tau_B/(rho h)``
+``-g cos(theta) dh/ds`` in normal depth ``h = H cos(theta)``). The centripetal term holds
+for a bed that curves on a scale larger than the flow depth (the depth-integrated equations'
+shallow ordering): the path's radius of curvature ``r_c = |V|^2 / (v^T Hess v cos(theta))`` is
+taken no smaller than ``h``, so ``|v^T Hess v| <= |V|^2 / (H cos^2(theta))``. Below it (a DTM
+step of a cell or two under a flow deeper than that) the term fed itself: speed raised
+``v^T Hess v``, that raised ``g_p`` and the pressure gradient, that raised the speed
+(tests/verification/test_curvature.py). Friction ``f = tau_B/(rho h)``
 acts against V and is applied by the integrator's projection (never reverses a node).
 
 A model is prepared once for a particle set (``prepare``: its ``Scratch`` arrays, one
