@@ -61,8 +61,15 @@ def test_johnsons_obstruction_keeps_deposit_in_the_upper_channel(tmp_path):
     sharp bend", Figure 5-23) more than 10 % stays there (measured 64,746 of 317,910 m3, 20 %;
     the thesis's own run keeps 148,500 of ~320,000 m3, 46 %: reported in docs/validation.md, not
     bounded here), and no node is thrown off (the peak speed stays below 100 m/s, measured 72;
-    at screening, 180 nodes at 14 m, the wall throws nodes to ~300 m/s and 23,000 m3 off the
-    DTM, which is why this runs at standard)."""
+    measured 59,884 m3 and 72.1 m/s with the curvature limit r_c >= h of engine/rhs.py, 64,538
+    and 72.1 before it). At screening, 180 nodes at 14 m, it runs at standard: the 60 m/s flow
+    piles against the wall (depths of 90-190 m, the stagnation head v^2 / 2g = 180 m) and
+    leaves past both ends along the wall's line; the north jet climbs the valley side to the
+    DTM's edge, 210 m past the wall's end, and 14,170 m3 leave there (23,321 before the limit),
+    over 1 % of the release. Before the limit the south jet also reached the stand-in's 190 m
+    step at the bend centre, where the curvature term fed itself and threw nodes to 442 m/s
+    (88 m/s with it); the wall itself made no energy (each node's v^2/2 + g Z, read at 60
+    steps over 0-28 s, stayed below its start from 8 s on, through the impact at 17-25 s)."""
     wall = read_toml(SCEN / "johnsons_landing_like_thesis.toml")["zones"]["walls"]
     free = _johnsons(tmp_path, "free", fidelity="standard")
     held = _johnsons(tmp_path, "wall", wall, fidelity="standard")
