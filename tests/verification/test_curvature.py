@@ -93,12 +93,12 @@ def test_a_corner_sharper_than_the_depth_creates_no_energy(radius):
     from the top of the release through its whole vertical depth, V <= sqrt(2 g (dZ + H0))
     (dZ = 30 tan 75 - 2 tan 75 = 104.5 m, H0 = 15 / cos 75 = 58 m: 56.5 m/s), and the kinetic plus
     potential energy at 6 s is at most the start's potential energy plus the layer's pressure
-    head sum vol g H0 (the most the pressure can turn into motion). The corner's Hessian on 1 m
-    cells gives a radius of curvature of ~2 m under a flow 10-20 m deep; there the centripetal term
-    of g_p fed back on itself (speed -> v^T Hess v -> g_p -> pressure gradient -> speed) and
-    threw nodes to 213 m/s (radius 0) and 315 m/s (radius 2) before the shallow-flow limit r_c >= h
-    (engine/rhs.py); with it, measured 48.2 and 46.3 m/s. The speed is read at every output
-    (0.25 s)."""
+    head sum vol g H0 (the most the pressure can turn into motion). The corner's Hessian (central
+    differences on 1 m cells) gives the path a radius of curvature of 0.5-5 m under a layer 15 m
+    deep (normal); there the centripetal term of g_p and of the driving gravity fed back on
+    itself (speed -> v^T Hess v -> g_p -> pressure gradient -> speed) and threw nodes to 213 m/s
+    (radius 0) and 315 m/s (radius 2) before the shallow-flow limit r_c >= h (engine/rhs.py);
+    with it, measured 48.2 and 46.3 m/s. The speed is read at every output (0.25 s)."""
     ter, x0, rec, res = _plunge(radius)
     P = res.particles
     th = math.radians(75.0)
