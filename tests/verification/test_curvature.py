@@ -4,6 +4,9 @@ A node moving at speed V along a concave circular transition of radius R presses
 with g cos(theta) + V^2 / R instead of g cos(theta), so a frictional law gives a friction
 larger by (g cos(theta) + V^2/R) / (g cos(theta)); asserted within 1 % at several points
 of the arc and speeds. On a plane the centripetal term vanishes (ratio 1 to 1e-9, the round-off of the finite-difference Hessian).
+Where the bed turns within the flow depth (r_c < h) the term is held at r_c = h (engine/rhs.py):
+a frictionless layer plunging into a corner sharper than its depth stays under the fall's speed
+and makes no energy.
 """
 
 import math
