@@ -12,7 +12,13 @@ so a mass on a plane of slope theta accelerates along the bed at ``g sin(theta)`
 bed carries the normal acceleration ``g_n = (g + v^T Hess v) cos(theta)`` (gravity plus
 the centripetal term of a curved path, thesis 2.3.6), and the depth-integrated pressure
 is ``P = 1/2 g_p H^2`` with ``g_p = g_n cos(theta)`` (the along-bed pressure gradient
-``-g cos(theta) dh/ds`` in normal depth ``h = H cos(theta)``). Friction ``f = tau_B/(rho h)``
+``-g cos(theta) dh/ds`` in normal depth ``h = H cos(theta)``). The centripetal term holds
+for a bed that curves on a scale larger than the flow depth (the depth-integrated equations'
+shallow ordering): the path's radius of curvature ``r_c = |V|^2 / (v^T Hess v cos(theta))`` is
+taken no smaller than ``h``, so ``|v^T Hess v| <= |V|^2 / (H cos^2(theta))``. Below it (a DTM
+step of a cell or two under a flow deeper than that) the term fed itself: speed raised
+``v^T Hess v``, that raised ``g_p`` and the pressure gradient, that raised the speed
+(tests/verification/test_curvature.py). Friction ``f = tau_B/(rho h)``
 acts against V and is applied by the integrator's projection (never reverses a node).
 
 A model is prepared once for a particle set (``prepare``: its ``Scratch`` arrays, one
@@ -77,9 +83,20 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
         cos_i = 1.0 / math.sqrt(1.0 + g2)
         vx = v[i, 0]
         vy = v[i, 1]
+        vz = vx * zx + vy * zy
         curv = 0.0
         if curvature:
             curv = vx * vx * tmp[3] + 2.0 * vx * vy * tmp[4] + vy * vy * tmp[5]
+            # shallow-flow limit: the path's radius of curvature r_c = |V|^2 / (curv cos) is
+            # not below the normal depth h = H cos (a bed that turns within the flow depth is
+            # a step the depth-integrated flow cannot follow), |curv| <= |V|^2 / (H cos^2)
+            lim_den = H[i] * cos_i * cos_i
+            if lim_den > 0.0:
+                lim = (vx * vx + vy * vy + vz * vz) / lim_den
+                if curv > lim:
+                    curv = lim
+                elif curv < -lim:
+                    curv = -lim
         gn_i = (g + curv) * cos_i  # normal acceleration on the bed
         if gn_i < 0.0:
             gn_i = 0.0
@@ -90,7 +107,6 @@ def terrain_friction(derivs, x0, y0, dx, dy, x, v, H, pb, active, g, curvature,
         hn_i = H[i] * cos_i
         hn[i] = hn_i
         cos[i] = cos_i
-        vz = vx * zx + vy * zy
         speed_i = math.sqrt(vx * vx + vy * vy + vz * vz)
         speed[i] = speed_i
         grad[i, 0] = zx
