@@ -429,7 +429,7 @@ def real_rows(runs: dict) -> list[tuple]:
                      "25-35 ('as the flow travelled down on to the bench', 5.5.3)", "25-35 (super-elevation)",
                      f"{v_mid:.1f} ({more})", "within 25-35",
                      "met here, not asserted: a test of it would run this file at standard (~3 min); at "
-                     "screening (10 m nodes) the wall throws nodes to ~1000 m/s" if ok else "not met: reported, not asserted"))
+                     "screening (10 m nodes) a lone 0.37 m node crossing the stand-in's DTM steps (|grad Z| 10-22) reads ~800 m/s (docs/validation-real-cases-reading.md)" if ok else "not met: reported, not asserted"))
         more = "; ".join(f"{lab.split(', ', 1)[1]}: {max(r['mean_speed_ms']):.1f}" for lab, r in others)
         rows.append((case, "peak of the volume-weighted mean speed (m/s)", "Fig. 5-24 (no number in the text)", "-",
                      f"{max(jl['mean_speed_ms']):.1f} ({more})", "measured", "-"))
