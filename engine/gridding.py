@@ -44,6 +44,25 @@ ISOLATED = 4.0  # the spacing search radius, in units of max(h_sm, dx)
 NEAREST = {1: 1, 2: 3}  # k: the neighbours of a node on a lattice's straight edge
 
 
+@njit(cache=True, inline="always")
+def _keep_nearest(best, d2):
+    """Insert the squared distance d2 into ``best``, the k smallest so far in ascending order."""
+    k = best.shape[0]
+    if d2 < best[k - 1]:
+        m = k - 1
+        while m > 0 and best[m - 1] > d2:
+            best[m] = best[m - 1]
+            m -= 1
+        best[m] = d2
+
+
+@njit(cache=True, inline="always")
+def _length(d2_k, hsm_i, factor, floor, rmax):
+    """max(hsm_i, factor d_k, floor), d_k = sqrt(d2_k) capped at ``rmax`` (no k-th node: rmax)."""
+    d = min(math.sqrt(d2_k), rmax) if d2_k < np.inf else rmax
+    return max(hsm_i, factor * d, floor)
+
+
 @njit(cache=True, nogil=True)
 def lengths_from_pairs(hsm, active, group, k, factor, floor, off, cnt, pj, pdx, pdy, sup, out, todo):
     """``grid_lengths`` from the pairs the last depth pass kept (``sph.depth``: node i's pairs at
@@ -72,17 +91,11 @@ def lengths_from_pairs(hsm, active, group, k, factor, floor, off, cnt, pj, pdx, 
             if j >= n or not active[j] or group[j] != group[i]:
                 continue
             d2 = pdx[q] * pdx[q] + pdy[q] * pdy[q]
-            if d2 < best[k - 1]:
-                m = k - 1
-                while m > 0 and best[m - 1] > d2:
-                    best[m] = best[m - 1]
-                    m -= 1
-                best[m] = d2
+            _keep_nearest(best, d2)
         r = 0.5 * sup * (hsm[i] + hmin)
         rmax = ISOLATED * max(hsm[i], floor)
         if best[k - 1] < r * r or r >= rmax:
-            d = min(math.sqrt(best[k - 1]), rmax)
-            out[i] = max(hsm[i], factor * d, floor)
+            out[i] = _length(best[k - 1], hsm[i], factor, floor, rmax)
         else:
             todo[i] = True
             left += 1
@@ -130,12 +143,7 @@ def grid_lengths(x, hsm, active, group, k, factor, floor, start, index, xmin, ym
                             dx = x_i - x[j, 0]
                             dy = y_i - x[j, 1]
                             d2 = dx * dx + dy * dy
-                            if d2 < best[k - 1]:
-                                m = k - 1
-                                while m > 0 and best[m - 1] > d2:
-                                    best[m] = best[m - 1]
-                                    m -= 1
-                                best[m] = d2
+                            _keep_nearest(best, d2)
                     if step == 0:
                         break
                     cx += step
@@ -154,9 +162,7 @@ def grid_lengths(x, hsm, active, group, k, factor, floor, start, index, xmin, ym
             if best[k - 1] <= reach * reach or reach >= rmax or (ring > ncx and ring > ncy):
                 break
             ring += 1
-        d = math.sqrt(best[k - 1]) if best[k - 1] < np.inf else rmax
-        d = min(d, rmax)
-        out[i] = max(hsm[i], factor * d, floor)
+        out[i] = _length(best[k - 1], hsm[i], factor, floor, rmax)
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -447,12 +453,8 @@ class Gridder:
         (``Recorder`` runs it beside the time loop)."""
         act = active & (vol > 0)
         ter = self.ter
-        if b is not None:
-            pass
-        elif not act.any():
-            b = np.zeros(x.shape[0])
-        else:
-            b = self.lengths(x, hsm, act, pore, pairs)
+        if b is None:
+            b = self.lengths(x, hsm, act, pore, pairs) if act.any() else np.zeros(x.shape[0])
         # a one-phase run without pore pressure: the pore sums equal (Wp = Wa) or are zero (Sp, Sr)
         self._pressures = not (bool(pore.all()) and not pb.any() and not p_rel.any())
         self.n_tiles = scatter(x, vol, b, speed, pb, p_rel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,

@@ -182,22 +182,24 @@ class Recorder:
         pore = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
         # the gridding lengths here (they read the depth pass's pairs, which the next evaluation
         # overwrites); the scatter and the fold, on copies, beside the next step's physics
-        gact = act & (P.vol > 0)
-        if gact.any():
-            b = self.gridder.lengths(P.x, P.hsm, gact, pore, None if self.pairs is None else self.pairs()).copy()
-        else:
-            b = np.zeros(P.n)
-        self.join()
-        self._shown = self.n_reached
         if self.overlap is None:
             import numba
 
             self.overlap = P.n >= OVERLAP_MIN_NODES and cores() > numba.get_num_threads()
-        args = (P.x.copy(), P.vol.copy(), P.hsm, rhs0.speed.copy(), P.pb.copy(), p_rel, act, pore, b)
-        if self.overlap:
-            self._pending = _pool().submit(self._grid_step, *args)
+        gact = act & (P.vol > 0)
+        if gact.any():
+            b = self.gridder.lengths(P.x, P.hsm, gact, pore, None if self.pairs is None else self.pairs())
+            if self.overlap:
+                b = b.copy()  # the next step's lengths are made in the same array while this one scatters
         else:
-            self._grid_step(*args)
+            b = np.zeros(P.n)
+        self.join()
+        self._shown = self.n_reached
+        if self.overlap:  # the second thread works on copies: the time loop overwrites these arrays
+            self._pending = _pool().submit(self._grid_step, P.x.copy(), P.vol.copy(), P.hsm, rhs0.speed.copy(),
+                                           P.pb.copy(), p_rel, act, pore, b)
+        else:
+            self._grid_step(P.x, P.vol, P.hsm, rhs0.speed, P.pb, p_rel, act, pore, b)
         self._stepped_t = t
 
     # ------------------------------------------------------------------ per output time
