@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numba
@@ -176,11 +177,55 @@ def threads_for(requested: int | None, n: int) -> int:
     return 1 if n < PARALLEL_MIN_NODES else top
 
 
-# energy_and_front: the footprint is counted at every step once the kinetic energy is under
-# FRONT_WATCH x stop_ke_fraction of its peak, and the stop window is at least FRONT_GAPS x the
-# longest gap between two growths counted so (docs/accuracy-vs-cost.md, "stop window")
+# energy_and_front (docs/accuracy-vs-cost.md, "the projection"): from FRONT_WATCH x
+# stop_ke_fraction of the peak energy on, the front's reach R and the footprint's cell count are
+# kept at every step; the rates over the trailing FRONT_WINDOW x t, projected over the time left
+# to end_time, must change R by at most FRONT_REACH_TOL x R and the count by at most
+# FRONT_AREA_TOL x the count (half the 1 % / 2 % the stop rule keeps)
 FRONT_WATCH = 10.0
-FRONT_GAPS = 4.0
+FRONT_WINDOW = 1.0 / 8.0
+FRONT_REACH_TOL = 0.005
+FRONT_AREA_TOL = 0.01
+
+
+@njit(cache=True, nogil=True)
+def front_reach(x, H, active, cx, cy, threshold):
+    """The largest distance from (cx, cy) of the active nodes deeper than ``threshold`` (0 where
+    none is): the front's reach, continuous in the nodes' positions (not a cell count)."""
+    r2 = 0.0
+    for i in range(x.shape[0]):
+        if active[i] and H[i] > threshold:
+            dx = x[i, 0] - cx
+            dy = x[i, 1] - cy
+            d = dx * dx + dy * dy
+            if d > r2:
+                r2 = d
+    return math.sqrt(r2)
+
+
+def front_projection(hist, t: float, end: float, window: float = FRONT_WINDOW, t_grew: float | None = None):
+    """(reach change, count change) that the rates over the trailing ``window`` x t project over
+    the time left, ``end - t``, from ``hist``, a sequence of (t, reach, count) with the newest
+    last; None while the history does not span the window. The reach's rate is
+    max(0, R(t) - R(t - T_w)) / T_w, the count's (n(t) - n(t - T_w)) / T_w, each against the
+    newest sample at or before t - T_w; and, the count being whole cells (its difference reads
+    0 between two growths further apart than T_w), at least one cell per the time since it last
+    grew, ``t_grew``."""
+    tw = window * t
+    if not hist or tw <= 0.0 or hist[0][0] > t - tw:
+        return None
+    ref = hist[0]
+    for h in hist:
+        if h[0] > t - tw:
+            break
+        ref = h
+    span = t - ref[0]
+    left = max(0.0, end - t)
+    now = hist[-1]
+    rate_n = max(0, now[2] - ref[2]) / span
+    if t_grew is not None and t > t_grew:
+        rate_n = max(rate_n, 1.0 / (t - t_grew))
+    return max(0.0, now[1] - ref[1]) / span * left, rate_n * left
 
 
 def creep_reach(v_tail: float, ke: float, ke_before: float, dt: float, remaining: float) -> float:
@@ -241,18 +286,16 @@ class Observer:
         self.last_t = None
         self.ke = 0.0
         # energy_and_front: the footprint's cell count (``on_output.footprint_cells()``, a running
-        # count kept by the peak rasters' fold), read at every step, and the simulated time it
-        # last grew at (so the window does not depend on the output interval)
+        # count kept by the peak rasters' fold) and the front's reach (``front_reach``: from the
+        # release's centroid, of the nodes deeper than ``on_output.threshold``), kept at every
+        # step once the energy is under FRONT_WATCH x its threshold (``front``: (t, reach, count)
+        # over the trailing window)
         self.footprint = getattr(on_output, "footprint_cells", None)
-        self.n_foot = -1
-        self.t_grew = 0.0
-        # and, once the energy is under FRONT_WATCH x its threshold, the footprint counted at
-        # every step: whether the last growth was seen so, the last gap between two growths seen
-        # so, and the longest such gap from the last one before the energy gate opened on (the
-        # front's own pace, which the window must cover)
-        self.grew_per_step = False
-        self.last_gap = 0.0
-        self.gap_max = None
+        self.threshold = getattr(on_output, "threshold", None)
+        self.centroid = None
+        self.n_foot, self.t_grew = -1, 0.0  # the count and when it last grew (read every step)
+        self.watching = False
+        self.front: deque = deque()
 
     def _emit(self, P, rhs, t, ke):
         self.history.append({"t": t, "ke": ke})
@@ -260,36 +303,42 @@ class Observer:
         if self.on_output is not None:
             self.on_output(_snapshot(P, rhs, t, ke))
 
-    def _watch_footprint(self, t: float, per_step: bool = False) -> None:
-        n = int(self.footprint())
-        if n > self.n_foot:
-            if per_step and self.grew_per_step:
-                self.last_gap = t - self.t_grew
-                if self.gap_max is not None:
-                    self.gap_max = max(self.gap_max, self.last_gap)
-            self.n_foot, self.t_grew, self.grew_per_step = n, t, per_step
+    def _watch_front(self, P, rhs, t: float) -> None:
+        """One (t, reach, count) more, the samples older than the window's start dropped (the
+        newest at or before t - FRONT_WINDOW t kept)."""
+        r = 0.0
+        if self.threshold is not None and self.centroid is not None:
+            r = front_reach(P.x, rhs.H, P.active, self.centroid[0], self.centroid[1], float(self.threshold))
+        f = self.front
+        f.append((t, r, self.n_foot))
+        start = t - FRONT_WINDOW * t
+        while len(f) > 1 and f[1][0] <= start:
+            f.popleft()
 
     def _front_still(self, P, rhs, t: float) -> bool:
-        """energy_and_front, checked at every step once the energy is under its threshold: the
-        footprint has not grown for a window W, or the fastest 1 % of the volume cannot move a
-        cell (``stop_length``) before end_time. W is the longer of the time that tail takes to
-        move one cell at its current speed and FRONT_GAPS times the longest gap between two
-        successive growths of the footprint counted at every step (FRONT_WATCH x the energy
-        threshold on), from the last gap before the energy gate opened on: a front slower than
-        the bulk's fastest 1 % sets its own pace, and a decelerating front's next gap can be 3.5
-        times its last (the Trondheim rack); the gaps of a flow still well above the threshold
-        do not count (the incline's 18.5 s at 2-7 % of the peak energy). The
-        window is simulated time set by the flow, not a count of output intervals
-        (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy alone."""
+        """energy_and_front, checked at every step once the energy is under its threshold: what
+        the time left to end_time can still change at the current rates is within half the
+        tolerances, or the fastest 1 % of the volume cannot move a cell (``stop_length``) before
+        end_time. The rates are taken over the trailing T_w = FRONT_WINDOW x t from the front's
+        history (``front_projection``): the reach R of the nodes deeper than the front threshold
+        (continuous in the nodes' positions, so a front slower than a cell per window still
+        shows its pace) and the footprint's cell count n (at least one cell per the time since it
+        last grew: whole cells further apart than T_w read no rate); the run stops once
+        rate_R (end - t) <= FRONT_REACH_TOL R and rate_n (end - t) <= FRONT_AREA_TOL n, the
+        history spanning T_w. A trickle adding a cell now and then, or a tail moving inside the
+        footprint, projects to less than that and does not hold the run open; a front still
+        advancing does (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy
+        alone."""
         if self.footprint is None:
             return True
-        if self.gap_max is None:  # the gate opens
-            self.gap_max = self.last_gap
         v = tail_speed(rhs.speed, P.vol, P.active)
-        cell = self.num.stop_length
-        if v * (self.end - t) < cell:
+        if v * (self.end - t) < self.num.stop_length:
             return True
-        return (t - self.t_grew) * v >= cell and t - self.t_grew >= FRONT_GAPS * self.gap_max
+        p = front_projection(self.front, t, self.end, t_grew=self.t_grew)
+        if p is None:
+            return False
+        now = self.front[-1]
+        return p[0] <= FRONT_REACH_TOL * now[1] and p[1] <= FRONT_AREA_TOL * now[2]
 
     def _crept(self, P, rhs, t, ke) -> bool:
         """energy_and_reach: the tail still moving cannot move a cell (``stop_length``) any more."""
@@ -321,10 +370,17 @@ class Observer:
             self._emit(P, rhs, t, ke)
             self.next_out += self.dt_out
         if num.stop_rule == "energy_and_front" and self.footprint is not None:
-            # the footprint at every step (a running count, free to read); its gaps count once the
-            # energy is under FRONT_WATCH x its threshold
-            self._watch_footprint(t, per_step=(num.stop_ke_fraction > 0 and self.peak_ke > 0
-                                               and ke < FRONT_WATCH * num.stop_ke_fraction * self.peak_ke))
+            if self.centroid is None:  # the release's (the first step's) volume centroid
+                w = np.where(P.active, P.vol, 0.0)
+                self.centroid = (P.x * w[:, None]).sum(axis=0) / max(w.sum(), 1e-300)
+            n = int(self.footprint())  # a running count, free to read
+            if n > self.n_foot:
+                self.n_foot, self.t_grew = n, t
+            # the front's history from FRONT_WATCH x the energy threshold on (an O(N) pass a step)
+            self.watching = self.watching or (num.stop_ke_fraction > 0 and self.peak_ke > 0
+                                              and ke < FRONT_WATCH * num.stop_ke_fraction * self.peak_ke)
+            if self.watching:
+                self._watch_front(P, rhs, t)
         reason = None
         if t >= self.end - 1e-12 * scale:
             reason = "end_time"

@@ -1,6 +1,12 @@
-"""The stop rules (engine/solver.py, ``Observer``): ``energy_and_front`` stops a run once its
-footprint has stopped growing, ``energy_and_reach`` once its creeping tail cannot move a cell
-any more, where ``energy_and_moving`` holds both open while a tail creeps.
+"""The stop rules (engine/solver.py, ``Observer``): ``energy_and_front`` stops a run once what
+the time left can still change, at the current rates, is within half the tolerances (the
+front's reach R by 0.5 %, the footprint's cell count by 1 %), ``energy_and_reach`` once its
+creeping tail cannot move a cell any more, where ``energy_and_moving`` holds both open while a
+tail creeps.
+
+The projection (``front_projection``): over the trailing window T_w = t / 8, rate_R =
+max(0, R(t) - R(t - T_w)) / T_w and rate_n likewise; the run stops once
+rate_R (end - t) <= 0.005 R and rate_n (end - t) <= 0.01 n.
 
 The creep's reach (``creep_reach``): with the kinetic energy decaying as exp(-t / tau), the
 speed decays as exp(-t / (2 tau)) and a node at speed v still moves
@@ -15,7 +21,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from engine.solver import Numerics, Observer, creep_reach, tail_speed
+from engine.solver import FRONT_WINDOW, Numerics, Observer, creep_reach, front_projection, tail_speed
 
 
 def test_reach_is_the_integral_of_the_decaying_speed():
@@ -42,25 +48,33 @@ def test_tail_speed_is_reached_by_one_percent_of_the_volume():
 
 def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_until: float | None = None,
          dt_out: float = 1.0, v_creep: float = 0.3, foot: list | None = None, grows_at: list | None = None,
-         t_mid: float = 2.0):
+         t_mid: float = 2.0, front=None, count=None, reach: list | None = None):
     """A flow of 100 equal nodes at 10 m/s until t = 2 s, then 2 % of the volume creeping at
     v(t) = exp(-(t - 2) / (2 tau)) m/s and the rest at rest: below 1 % of the peak energy from
     t = 2 s, the creeping 2 % over the 1 % of energy_and_moving (at ``v_creep`` where tau = 0).
     ``grows_until``: a footprint of one more cell every second until then. The time the rule
     stops at; ``foot`` gets the footprint then. ``grows_at``: a footprint of one more cell at
-    each of these times instead. ``t_mid``: from 2 s to then all nodes at 2 m/s (4 % of the
-    peak energy: under 10 x the 1 % threshold, over the threshold)."""
+    each of these times instead; ``count(t)``: a footprint of that many cells instead. ``t_mid``:
+    from 2 s to then all nodes at 2 m/s (4 % of the peak energy: under 10 x the 1 % threshold,
+    over the threshold). ``front(t)``: the distance of one node (deeper than the front
+    threshold, as every node) from the others, all at the origin, with front(0) = 0 (the
+    release's centroid at the origin): the front's reach R; ``reach`` gets R at the stop."""
     n = 100
     num = Numerics(dim=2, stop_rule=rule, stop_length=cell)
     obs = Observer(SimpleNamespace(rho=1000.0, pore_model="none", fd_porosity=False), num, end, dt_out, None)
+    obs.threshold = 0.01
     if grows_until is not None:
         obs.footprint = lambda: int(min(t, grows_until))
     if grows_at is not None:
         obs.footprint = lambda: sum(1 for g in grows_at if g <= t)
-    P = SimpleNamespace(vol=np.ones(n), active=np.ones(n, np.bool_), phase=None)
+    if count is not None:
+        obs.footprint = lambda: int(count(t))
+    P = SimpleNamespace(vol=np.ones(n), active=np.ones(n, np.bool_), phase=None, x=np.zeros((n, 2)))
     rhs = SimpleNamespace(a=np.zeros((n, 2)), H=np.ones(n), speed=np.zeros(n))
     t, dt = 0.0, 0.25
     for k in range(40_000):
+        if front is not None:
+            P.x[-1, 0] = front(t)
         if t < 2.0:
             rhs.speed[:] = 10.0
         elif t < t_mid:
@@ -69,8 +83,10 @@ def _run(rule: str, tau: float, end: float = 1000.0, cell: float = 5.0, grows_un
             rhs.speed[:] = 0.0
             rhs.speed[:2] = math.exp(-(t - 2.0) / (2 * tau)) if tau > 0 else v_creep
         if obs(P, rhs, t, k) is not None:
-            if foot is not None and (grows_until is not None or grows_at is not None):
+            if foot is not None and obs.footprint is not None:
                 foot.append(obs.footprint())
+            if reach is not None:
+                reach.append(float(P.x[-1, 0]))
             return t if t < end else None
         t = round(t + dt, 9)
     return None
@@ -96,30 +112,57 @@ def test_a_tail_that_keeps_moving_holds_the_run_open():
     assert _run("energy_and_moving", tau=0.0, end=100.0) is None
 
 
-def test_the_front_rule_waits_for_the_footprint_to_stop_growing():
+def test_the_projection_is_the_trailing_rate_times_the_time_left():
+    """(R(t) - R(t - T_w)) / T_w (end - t) and the count's likewise, against the newest sample at
+    or before t - T_w (T_w = t / 8); a receding front projects no growth; no projection while the
+    history does not span T_w."""
+    hist = [(70.0, 100.0, 1000), (75.0, 101.0, 1010), (80.0, 103.0, 1030)]
+    dr, dn = front_projection(hist, 80.0, 120.0)  # T_w = 10 s: against the sample at 70 s
+    assert dr == pytest.approx(3.0 / 10.0 * 40.0) and dn == pytest.approx(30 / 10.0 * 40.0)
+    assert front_projection(hist[1:], 80.0, 120.0) is None  # 75 s > 80 - 10 s: does not span
+    dr, dn = front_projection([(70.0, 100.0, 1000), (80.0, 99.0, 1000)], 80.0, 120.0)
+    assert dr == 0.0 and dn == 0.0
+    assert FRONT_WINDOW == pytest.approx(1.0 / 8.0)
+
+
+def test_the_front_rule_stops_one_window_after_the_footprint_stops_growing():
     """The tail (2 % of the volume, energy_and_moving never stops) creeps at a steady 0.3 m/s
-    while the footprint grows until t = 20 s: energy_and_front stops once the footprint has not
-    grown for the time that tail takes to move one 5 m cell, 5 / 0.3 = 16.7 s after the last
-    growth (36.7 s, within one 0.25 s step); inside a footprint that stopped growing at t = 2 s
-    (the flow's end), at 18.7 s."""
-    t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=20.0)
-    assert t is not None and 20.0 + 5.0 / 0.3 <= t <= 20.0 + 5.0 / 0.3 + 0.25
-    t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=2.0)
-    assert t is not None and 2.0 + 5.0 / 0.3 <= t <= 2.0 + 5.0 / 0.3 + 0.25
-    assert _run("energy_and_moving", tau=0.0, end=100.0, grows_until=20.0) is None
+    inside a footprint of 10,000 cells growing 10 cells a second until t = 20 s (10 x 80 s left
+    projects 800 cells, over 1 %): the run stops at the first step whose trailing window, t / 8,
+    starts after the last growth, t = 20 / (1 - 1/8) = 22.9 s (within one 0.25 s step; one cell
+    per the time since the last growth projects under 1 % from 20.8 s), with the long run's
+    footprint."""
+    foot: list = []
+    count = lambda t: 10_000 + 10 * math.floor(min(t, 20.0))  # noqa: E731
+    t = _run("energy_and_front", tau=0.0, end=100.0, count=count, foot=foot)
+    assert t is not None and 20.0 / (1 - FRONT_WINDOW) <= t <= 20.0 / (1 - FRONT_WINDOW) + 0.25
+    assert foot == [10_200]
+    assert _run("energy_and_moving", tau=0.0, end=100.0, count=count) is None
+
+
+def test_a_small_footprint_growing_a_cell_at_a_time_holds_the_front_rule_open():
+    """A footprint of 20 cells growing one cell a second until 20 s (gaps longer than the
+    trailing window t / 8 until 8 s: its difference reads 0 between growths): one cell per the
+    time since the last growth holds the run open until (100 - t) / (t - 20) <= 1 % of 20
+    cells, t = 20 + 80 / 1.2 = 86.7 s (within one 0.25 s step; a tail at 2 m/s inside), with
+    the long run's footprint; without that bound it stopped at 2.5 s, at 2 of the 20 cells."""
+    foot: list = []
+    t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=20.0, v_creep=2.0, foot=foot)
+    assert t is not None and 20.0 + 80.0 / 1.2 <= t <= 20.0 + 80.0 / 1.2 + 0.25
+    assert foot == [20]
 
 
 @pytest.mark.parametrize("dt_out", [1.0, 2.0])
 def test_the_front_rule_stops_when_the_footprint_stops_whatever_the_output_interval(dt_out):
-    """The footprint stops growing at t = 2 s while 2 % of the volume moves on inside it at
-    2 m/s (over the energy threshold's 1 % of the volume but under 1 % of the peak energy): the
-    run stops one cell's travel at that speed later, 2 + 5 / 2 = 4.5 s (within one 0.25 s
-    step), at output intervals of 1 s and 2 s alike (the rule of 5 output intervals stopped
-    at 7 s and 12 s), with the footprint of a run to end_time."""
+    """A footprint of 10,000 cells stops growing at t = 2 s while the flow goes on at 4 % of its
+    peak energy until 20 s, then 2 % of the volume at 2 m/s inside it: the run stops as the
+    energy gate opens (20 s, within one 0.25 s step; the history spans the window from 2 s on),
+    at output intervals of 1 s and 2 s alike, with the footprint of a run to end_time."""
     foot: list = []
-    t = _run("energy_and_front", tau=0.0, end=100.0, grows_until=2.0, dt_out=dt_out, v_creep=2.0, foot=foot)
-    assert t is not None and 4.5 <= t <= 4.75
-    assert foot == [2]  # the footprint the long run ends with (it stopped growing at 2 s)
+    t = _run("energy_and_front", tau=0.0, end=100.0, count=lambda t: 10_000 - 2 + min(t, 2.0), dt_out=dt_out,
+             v_creep=2.0, foot=foot, t_mid=20.0)
+    assert t is not None and 20.0 <= t <= 20.25
+    assert foot == [10_000]
 
 
 def test_a_creeping_tail_that_cannot_move_a_cell_before_end_time_does_not_hold_the_front_rule():
@@ -130,30 +173,76 @@ def test_a_creeping_tail_that_cannot_move_a_cell_before_end_time_does_not_hold_t
     assert t is not None and 100.0 - 5.0 / 0.3 < t <= 100.0 - 5.0 / 0.3 + 0.25
 
 
-def test_a_front_slower_than_the_bulk_holds_the_front_rule_open_until_it_stops():
-    """The Trondheim rack's case: 2 % of the volume moves on at 2 m/s inside the deposit (a
-    window of 5 / 2 = 2.5 s) while the front decelerates, the footprint gaining a cell at
-    t = 0, 1, 2, 2.5, 3.5, 6.5 and 10 s (gaps 0.5, 1, 3 and 3.5 s counted at every step from
-    t = 2 s, where the energy falls under 10 x its threshold). The window of the fastest 1 % alone stops at 3.5 + 2.5 = 6 s, one growth short
-    of the long run's 7 cells (it fails here); 4 times the longest gap seen (FRONT_GAPS) holds
-    the run open over each gap and stops it 4 x 3.5 = 14 s after the last growth, at 24 s
-    (within one 0.25 s step), with the long run's footprint."""
-    grows = [0.0, 1.0, 2.0, 2.5, 3.5, 6.5, 10.0]
+def _root(f, a: float, b: float) -> float:
+    """The root of f in [a, b] (f(a) > 0 >= f(b)), by bisection."""
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        a, b = (m, b) if f(m) > 0 else (a, m)
+    return b
+
+
+def test_a_decelerating_front_holds_the_front_rule_open_until_its_projection_is_within_tolerance():
+    """The front's reach R(t) = L (1 - exp(-t / tau)) (L = 1000 m, tau = 40 s) over a footprint
+    of 20,000 + 20 floor(R / 5 m) cells; 2 % of the volume at 2 m/s inside it (not under a 5 m
+    cell before end_time, 400 s, until 397.5 s). From ~200 s the front advances less than a cell
+    in 30 s, so a rule that waits on the cell count alone stops it early; the projection holds
+    it open until rate_R (end - t) <= 0.005 R. The rate over the trailing window lies between
+    R'(t) and R'(t - t/8), so the stop lies between the roots of
+    R'(s) (end - t) = 0.005 R(t) with s = t and s = 7 t / 8 (and within one step), and the
+    runout there is within 1 % of the run to end_time's (R(400 s))."""
+    L, tau, end = 1000.0, 40.0, 400.0
+    R = lambda t: L * -math.expm1(-t / tau)  # noqa: E731
+    dR = lambda t: L / tau * math.exp(-t / tau)  # noqa: E731
+    lo = _root(lambda t: dR(t) * (end - t) - 0.005 * R(t), 10.0, end)
+    hi = _root(lambda t: dR(7 * t / 8) * (end - t) - 0.005 * R(t), 10.0, end)
+    reach: list = []
+    t = _run("energy_and_front", tau=0.0, end=end, v_creep=2.0, front=R,
+             count=lambda t: 20_000 + 20 * math.floor(R(t) / 5.0), reach=reach)
+    assert t is not None and lo <= t <= hi + 0.25
+    assert lo > 250.0  # not stopped where the count's gaps first exceed 30 s (~200 s)
+    assert abs(reach[0] / R(end) - 1) <= 0.01
+
+
+def test_a_trickle_of_cells_at_growing_gaps_does_not_hold_the_front_rule_open():
+    """avaAlr's case: the flow goes on at 4 % of its peak energy until 100 s over a footprint
+    of 33,600 cells whose front stands at 1,000 m, while a trickle adds two cells at a time at
+    gaps of 0.8, 1.4, 3.0, 4.8, 12.4 and 27.6 s (80.8 ... 130 s); then 2 % of the volume at
+    2 m/s inside it. At the gate (100 s) the trailing window (87.5-100 s) holds one growth:
+    2 / 12.5 x 300 = 48 cells projected, under 1 % (336), so the run stops there, within 0.05 %
+    of the long run's footprint (4 times the longest gap, 12.4 s, held the gap window to
+    152 s and the next gap on)."""
+    grows = [80.8, 82.2, 85.2, 90.0, 102.4, 130.0]
     foot: list = []
-    t = _run("energy_and_front", tau=0.0, end=100.0, v_creep=2.0, foot=foot, grows_at=grows)
-    assert t is not None and 24.0 <= t <= 24.25
-    assert foot == [len(grows)]
+    t = _run("energy_and_front", tau=0.0, end=400.0, v_creep=2.0, foot=foot, t_mid=100.0,
+             front=lambda t: min(t, 2.0) * 500.0, count=lambda t: 33_600 + 2 * sum(1 for g in grows if g <= t))
+    assert t is not None and 100.0 <= t <= 100.25
+    assert abs(foot[0] / (33_600 + 2 * len(grows)) - 1) <= 0.0005
+
+
+def test_a_front_at_a_steady_pace_stops_where_the_time_left_moves_it_half_a_percent():
+    """The end-time projection: the front advances at a steady 0.05 m/s from 1,000 m at 2 s
+    (R(t) = 1000 + 0.05 (t - 2)), end_time 400 s: 0.05 (400 - t) <= 0.005 R(t) from
+    t = 15.0005 / 0.05025 = 298.52 s (within one 0.25 s step), the runout there within 0.5 %
+    of the run to end_time's; a tail at 2 m/s inside does not stop it before (397.5 s)."""
+    front = lambda t: 500.0 * t if t < 2.0 else 1000.0 + 0.05 * (t - 2.0)  # noqa: E731
+    reach: list = []
+    t = _run("energy_and_front", tau=0.0, end=400.0, v_creep=2.0, front=front, count=lambda t: 10_000,
+             reach=reach)
+    t_exact = 15.0005 / 0.05025
+    assert t is not None and t_exact <= t <= t_exact + 0.25
+    assert abs(reach[0] / front(400.0) - 1) <= 0.005
 
 
 def test_the_gaps_of_a_flow_still_over_the_energy_threshold_do_not_hold_the_front_rule():
-    """The incline's case: from 2 s to 25 s the flow has 4 % of its peak energy (the footprint
-    is counted at every step, under 10 x the 1 % threshold, but the gate is shut), its
-    footprint gaining a cell at 20, 20.5 and 21 s after a gap of 18 s; then 2 % of the volume
-    moves on at 2 m/s (a window of 2.5 s). The gaps count from the last one before the gate
-    (0.5 s, 4 x 0.5 = 2 s), so the run stops as the gate opens (25 s, 4 s after the last
-    growth); the 18 s gap (4 x 18 = 72 s) would have held it to 93 s."""
+    """The incline's case: from 2 s to 25 s the flow has 4 % of its peak energy (the front is
+    watched, under 10 x the 1 % threshold, but the gate is shut), its footprint of 7,550 cells
+    gaining a cell at 20, 20.5 and 21 s after a gap of 18 s; then 2 % of the volume moves on at
+    2 m/s. The trailing window at the gate (21.9-25 s) holds no growth and one cell per the 4 s
+    since the last projects 19 cells, under 1 %, so the run stops as the gate opens (25 s); the
+    gap window's 4 x 18 s would have held it to 93 s."""
     grows = [0.0, 1.0, 2.0, 20.0, 20.5, 21.0]
     foot: list = []
-    t = _run("energy_and_front", tau=0.0, end=100.0, v_creep=2.0, foot=foot, grows_at=grows, t_mid=25.0)
+    t = _run("energy_and_front", tau=0.0, end=100.0, v_creep=2.0, foot=foot, t_mid=25.0,
+             count=lambda t: 7_550 + sum(1 for g in grows if g <= t))
     assert t is not None and 25.0 <= t <= 25.25
-    assert foot == [len(grows)]
+    assert foot == [7_550 + len(grows)]
