@@ -13,7 +13,8 @@ only: the peak rasters) and the overrides given.
 ``trace``: one run (``numerics.stop_ke_fraction=0``: to end_time) recording, at every step
 from 10 x 1 % of the peak kinetic energy on (``FRONT_WATCH``), (t, step, kinetic energy, its
 peak so far, v_tail = the speed of the fastest 1 % of the volume, the footprint's cell count,
-the front's reach R = ``engine.solver.front_reach`` from the release's centroid) and, every
+the front's reach R = ``engine.solver.front_reach`` from the release's centroid and from the
+runout's origin, ``Recorder.front_frame``) and, every
 simulated second, the runout: along ``Inputs/LINES/path_aimec.shp`` as AIMEC measures it on
 the real paths (``bench_convergence.Measure``: peak depth > 0.1 m within 50 m of the path),
 summary.json's ``runout_m`` measure elsewhere (the straight-line distance from the runout
@@ -21,9 +22,8 @@ origin to the farthest cell over ``report.front_threshold``; the incline: its fa
 
 ``replay``: where each rule would stop each trace (the flow before a stop does not depend on
 the rule): main's gap window (``bench_stop_front_gaps.stop``, FRONT_GAPS = 4) and the
-projection (``engine.solver.front_projection``) with trailing windows T_w = t/4, t/8, t/16,
-and at t/8 with R as its running maximum, and without the count's one cell per the time
-since its last growth; the footprint and the runout there (at the first
+projection (``engine.solver.front_projection``) as proposed and as adopted, with the adopted
+rule's parts taken out one at a time (``VARIANTS``); the footprint and the runout there (at the first
 second at or after the stop) against the trace's end.
 
 ``run``: one run under the scene's stop rule: stop reason, simulated time, steps, runout (as
@@ -111,8 +111,10 @@ def _trace_run(scene, out, overrides):
             state["c"] = (P.x * w[:, None]).sum(axis=0) / w.sum()
         if self.footprint is not None and self.peak_ke > 0 and self.ke < WATCH * FRAC * self.peak_ke:
             R = solver.front_reach(P.x, rhs.H, P.active, state["c"][0], state["c"][1], float(self.threshold))
+            x0, y0, mode = self.on_output.front_frame()
+            R0 = solver.front_reach(P.x, rhs.H, P.active, x0, y0, float(self.threshold), mode)
             rows.append((t, n, self.ke, self.peak_ke, solver.tail_speed(rhs.speed, P.vol, P.active),
-                         int(self.footprint()), R))
+                         int(self.footprint()), R, R0))
             if not reach or t >= reach[-1][0] + 1.0 or r is not None:
                 reach.append((t, runout_now(self.on_output)))
         return r
@@ -150,34 +152,50 @@ def run(scene: str, out: str, overrides: list[str]) -> dict:
     return d
 
 
-def _projection_stop(d: dict, end: float, window: float, running_max: bool, count_bound: bool = True,
-                     reach_tol=0.005, area_tol=0.01):
+def _projection_stop(d: dict, end: float, window: float = 0.125, origin: bool = True, count_bound: bool = True,
+                     front_end: bool = True, reach_tol=0.005, area_tol=0.01):
+    """(t, steps, footprint, why) where the projection stops trace d: R from the runout's origin
+    (``origin``, else the release's centroid), the count's one cell per the time since its last
+    growth (``count_bound``), the end-time clause on the front's rate as well as v_tail's
+    (``front_end``)."""
     from collections import deque
 
     from engine.solver import front_projection
 
     cell, dt_out = d["cell_m"], d["output_interval"]
+    col = 7 if origin else 6
     hist: deque = deque()
-    rmax = 0.0
     n_last, t_grew = -1, None
-    for t, n, ke, peak, v, foot, R in d["rows"]:
+    for row in d["rows"]:
+        t, n, ke, peak, v, foot = row[:6]
         if t > end:
             break
         if foot > n_last:
             n_last, t_grew = foot, t
-        rmax = max(rmax, R)
-        hist.append((t, rmax if running_max else R, foot))
+        hist.append((t, row[col], foot))
         start = t - window * t
         while len(hist) > 1 and hist[1][0] <= start:
             hist.popleft()
         if ke < FRAC * peak and t > 2 * dt_out:
-            if v * (end - t) < cell:
-                return t, n, foot, "tail under a cell before end_time"
             p = front_projection(hist, t, end, window, t_grew=t_grew if count_bound else None)
+            if p is None and front_end:
+                continue
+            if max(v * (end - t), p[0] if (p is not None and front_end) else 0.0) < cell:
+                return t, n, foot, "tail (and front) under a cell before end_time"
             if p is not None and p[0] <= reach_tol * hist[-1][1] and p[1] <= area_tol * hist[-1][2]:
-                return t, n, foot, f"projection (dR {p[0]:.3g} m, dn {p[1]:.3g} cells)"
+                return t, n, foot, f"projection (dR {p[0]:.3g} m of R {hist[-1][1]:.4g} m, dn {p[1]:.3g} cells)"
     r = d["rows"][-1]
     return r[0], r[1], r[5], "end of trace"
+
+
+VARIANTS = (("as proposed: R from the release's centroid, v_tail end clause, T_w = t/8",
+             dict(window=0.125, origin=False, count_bound=False, front_end=False)),
+            ("this rule: R from the runout origin, front-rate end clause, count bound, T_w = t/8", dict(window=0.125)),
+            ("this rule, T_w = t/4", dict(window=0.25)),
+            ("this rule, T_w = t/16", dict(window=1.0 / 16)),
+            ("this rule, v_tail end clause only", dict(front_end=False)),
+            ("this rule, no count bound", dict(count_bound=False)),
+            ("this rule, R from the release's centroid", dict(origin=False)))
 
 
 def _runout_at(d: dict, t: float) -> float:
@@ -206,16 +224,14 @@ def replay(out: str, traces: list[str], end: float | None) -> dict:
         r["stops"].append({"rule": "main: gap window, FRONT_GAPS 4", "t": t, "steps": steps, "footprint": n_foot,
                            "runout_m": runout, "footprint_vs_final": n_foot / fin_foot - 1,
                            "runout_vs_final": runout / fin_run - 1, "why": why})
-        for wdw, rm, cb in ((0.25, False, True), (0.125, False, True), (1.0 / 16, False, True),
-                            (0.125, True, True), (0.125, False, False)):
-            if True:
-                t, steps, foot, why = _projection_stop(d, e, wdw, rm, cb)
-                runout = _runout_at(d, t)
-                r["stops"].append({"rule": f"projection T_w = t x {wdw:g}" + (", R running max" if rm else "")
-                                   + ("" if cb else ", no one-cell-per-gap bound"),
-                                   "t": t, "steps": steps, "footprint": foot, "runout_m": runout,
-                                   "footprint_vs_final": foot / fin_foot - 1, "runout_vs_final": runout / fin_run - 1,
-                                   "why": why})
+        for label, kw in VARIANTS:
+            if kw.get("origin", True) and len(d["rows"][0]) < 8:
+                continue
+            t, steps, foot, why = _projection_stop(d, e, **kw)
+            runout = _runout_at(d, t)
+            r["stops"].append({"rule": label, "t": t, "steps": steps, "footprint": foot, "runout_m": runout,
+                               "footprint_vs_final": foot / fin_foot - 1, "runout_vs_final": runout / fin_run - 1,
+                               "why": why})
         runs.append(r)
     res = {"what": __doc__.strip().splitlines()[0], "machine": machine(), "runs": runs}
     emit(res, out)

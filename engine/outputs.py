@@ -210,6 +210,14 @@ class Recorder:
         step may still be gridding beside the time loop), with or without ``overlap``."""
         return self._shown
 
+    def front_frame(self) -> tuple[float, float, int]:
+        """(x0, y0, mode) of the front's reach that the stop rule watches (``solver.front_reach``),
+        measured as the runout is: from the runout's origin, along x in 1D (mode 1), the
+        straight-line distance past the origin on a generated terrain (mode 2), else the
+        straight-line distance (mode 0)."""
+        mode = 1 if self.dim == 1 else 2 if self.generated else 0
+        return float(self.origin[0]), float(self.origin[1]) if self.origin.size > 1 else 0.0, mode
+
     def front_distance(self, x: np.ndarray) -> np.ndarray:
         if self.generated or self.dim == 1:
             return x[:, 0] - self.origin[0]

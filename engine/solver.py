@@ -189,18 +189,26 @@ FRONT_AREA_TOL = 0.01
 
 
 @njit(cache=True, nogil=True)
-def front_reach(x, H, active, cx, cy, threshold):
-    """The largest distance from (cx, cy) of the active nodes deeper than ``threshold`` (0 where
-    none is): the front's reach, continuous in the nodes' positions (not a cell count)."""
-    r2 = 0.0
+def front_reach(x, H, active, cx, cy, threshold, mode=0):
+    """The front's reach: the largest distance from (cx, cy) of the active nodes deeper than
+    ``threshold`` (0 where none is), continuous in the nodes' positions (not a cell count).
+    ``mode`` as the runout is measured (``Recorder.front_frame``): 0 the straight-line distance,
+    1 along x (1D), 2 the straight-line distance of the nodes at or past cx (a generated
+    terrain's runout, from the release's downslope edge)."""
+    r = 0.0
     for i in range(x.shape[0]):
         if active[i] and H[i] > threshold:
             dx = x[i, 0] - cx
-            dy = x[i, 1] - cy
-            d = dx * dx + dy * dy
-            if d > r2:
-                r2 = d
-    return math.sqrt(r2)
+            if mode == 1:
+                d = dx
+            elif mode == 2 and dx < 0.0:
+                continue
+            else:
+                dy = x[i, 1] - cy
+                d = math.sqrt(dx * dx + dy * dy)
+            if d > r:
+                r = d
+    return r
 
 
 def front_projection(hist, t: float, end: float, window: float = FRONT_WINDOW, t_grew: float | None = None):
@@ -286,13 +294,14 @@ class Observer:
         self.last_t = None
         self.ke = 0.0
         # energy_and_front: the footprint's cell count (``on_output.footprint_cells()``, a running
-        # count kept by the peak rasters' fold) and the front's reach (``front_reach``: from the
-        # release's centroid, of the nodes deeper than ``on_output.threshold``), kept at every
-        # step once the energy is under FRONT_WATCH x its threshold (``front``: (t, reach, count)
-        # over the trailing window)
+        # count kept by the peak rasters' fold) and the front's reach (``front_reach``: of the nodes
+        # deeper than ``on_output.threshold``, from the runout's origin as ``on_output.front_frame()``
+        # gives it, else from the release's centroid), kept at every step once the energy is under
+        # FRONT_WATCH x its threshold (``front``: (t, reach, count) over the trailing window)
         self.footprint = getattr(on_output, "footprint_cells", None)
         self.threshold = getattr(on_output, "threshold", None)
-        self.centroid = None
+        frame = getattr(on_output, "front_frame", None)
+        self.frame = frame() if frame is not None else None  # (x0, y0, mode)
         self.n_foot, self.t_grew = -1, 0.0  # the count and when it last grew (read every step)
         self.watching = False
         self.front: deque = deque()
@@ -307,8 +316,9 @@ class Observer:
         """One (t, reach, count) more, the samples older than the window's start dropped (the
         newest at or before t - FRONT_WINDOW t kept)."""
         r = 0.0
-        if self.threshold is not None and self.centroid is not None:
-            r = front_reach(P.x, rhs.H, P.active, self.centroid[0], self.centroid[1], float(self.threshold))
+        if self.threshold is not None and self.frame is not None:
+            x0, y0, mode = self.frame
+            r = front_reach(P.x, rhs.H, P.active, x0, y0, float(self.threshold), mode)
         f = self.front
         f.append((t, r, self.n_foot))
         start = t - FRONT_WINDOW * t
@@ -318,25 +328,26 @@ class Observer:
     def _front_still(self, P, rhs, t: float) -> bool:
         """energy_and_front, checked at every step once the energy is under its threshold: what
         the time left to end_time can still change at the current rates is within half the
-        tolerances, or the fastest 1 % of the volume cannot move a cell (``stop_length``) before
-        end_time. The rates are taken over the trailing T_w = FRONT_WINDOW x t from the front's
+        tolerances, or neither the fastest 1 % of the volume nor the front (at its rate) can move
+        a cell (``stop_length``) before end_time (a front of fewer nodes than 1 % of the volume
+        can outrun that tail: the Trondheim rack's). The rates are taken over the trailing T_w = FRONT_WINDOW x t from the front's
         history (``front_projection``): the reach R of the nodes deeper than the front threshold
         (continuous in the nodes' positions, so a front slower than a cell per window still
         shows its pace) and the footprint's cell count n (at least one cell per the time since it
         last grew: whole cells further apart than T_w read no rate); the run stops once
         rate_R (end - t) <= FRONT_REACH_TOL R and rate_n (end - t) <= FRONT_AREA_TOL n, the
-        history spanning T_w. A trickle adding a cell now and then, or a tail moving inside the
+        history spanning T_w (before it does, neither clause stops the run). A trickle adding a cell now and then, or a tail moving inside the
         footprint, projects to less than that and does not hold the run open; a front still
         advancing does (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy
         alone."""
         if self.footprint is None:
             return True
         v = tail_speed(rhs.speed, P.vol, P.active)
-        if v * (self.end - t) < self.num.stop_length:
-            return True
         p = front_projection(self.front, t, self.end, t_grew=self.t_grew)
-        if p is None:
+        if p is None:  # the history does not span the window yet: no rate to go by
             return False
+        if max(v * (self.end - t), p[0]) < self.num.stop_length:
+            return True
         now = self.front[-1]
         return p[0] <= FRONT_REACH_TOL * now[1] and p[1] <= FRONT_AREA_TOL * now[2]
 
@@ -370,9 +381,10 @@ class Observer:
             self._emit(P, rhs, t, ke)
             self.next_out += self.dt_out
         if num.stop_rule == "energy_and_front" and self.footprint is not None:
-            if self.centroid is None:  # the release's (the first step's) volume centroid
+            if self.frame is None:  # no runout origin: the release's (the first step's) volume centroid
                 w = np.where(P.active, P.vol, 0.0)
-                self.centroid = (P.x * w[:, None]).sum(axis=0) / max(w.sum(), 1e-300)
+                c = (P.x * w[:, None]).sum(axis=0) / max(w.sum(), 1e-300)
+                self.frame = (float(c[0]), float(c[1]), 0)
             n = int(self.footprint())  # a running count, free to read
             if n > self.n_foot:
                 self.n_foot, self.t_grew = n, t

@@ -233,6 +233,22 @@ def test_a_front_at_a_steady_pace_stops_where_the_time_left_moves_it_half_a_perc
     assert abs(reach[0] / front(400.0) - 1) <= 0.005
 
 
+def test_a_front_that_outruns_the_tail_holds_the_front_rule_open_while_it_can_move_a_cell():
+    """The Trondheim rack's case: one node of the 100 (under 1 % of the volume) carries the
+    front at a steady 0.01 m/s from 0.3 m at 2 s while the fastest 1 % of the volume creeps at
+    1 mm/s (under a 2 cm cell before end_time, 10.1 s, from the gate on). The front's rate moves
+    it a cell in the time left until 0.01 (10.1 - t) < 0.02, t = 8.1 s, so the run stops at the
+    step after (8.25 s), not at the gate (2.5 s: the tail alone; its runout 5 % short) and not
+    at the projection's 0.5 % of R (9.95 s); a front at rest from 2 s stops it at the gate."""
+    front = lambda t: 0.15 * t if t < 2.0 else 0.3 + 0.01 * (t - 2.0)  # noqa: E731
+    t = _run("energy_and_front", tau=0.0, end=10.1, cell=0.02, v_creep=0.001, front=front,
+             count=lambda t: 6_000)
+    assert t is not None and 8.1 < t <= 8.1 + 0.25
+    t = _run("energy_and_front", tau=0.0, end=10.1, cell=0.02, v_creep=0.001, front=lambda t: 0.15 * min(t, 2.0),
+             count=lambda t: 6_000)
+    assert t is not None and 2.0 < t <= 2.5
+
+
 def test_the_gaps_of_a_flow_still_over_the_energy_threshold_do_not_hold_the_front_rule():
     """The incline's case: from 2 s to 25 s the flow has 4 % of its peak energy (the front is
     watched, under 10 x the 1 % threshold, but the gate is shut), its footprint of 7,550 cells
