@@ -225,8 +225,9 @@ def replay(out: str, traces: list[str], end: float | None) -> dict:
                            "runout_m": runout, "footprint_vs_final": n_foot / fin_foot - 1,
                            "runout_vs_final": runout / fin_run - 1, "why": why})
         for label, kw in VARIANTS:
-            if kw.get("origin", True) and len(d["rows"][0]) < 8:
-                continue
+            if kw.get("origin", True) and len(d["rows"][0]) < 8:  # a trace of R from the centroid only
+                kw = dict(kw, origin=False)
+                label += " (trace of R from the release's centroid only)"
             t, steps, foot, why = _projection_stop(d, e, **kw)
             runout = _runout_at(d, t)
             r["stops"].append({"rule": label, "t": t, "steps": steps, "footprint": foot, "runout_m": runout,
@@ -247,6 +248,8 @@ def table(out: str, ref: str, runs: list[str]) -> dict:
         r = {k: v for k, v in r.items() if k not in ("rows", "runout_per_s")}
         r.update(runout_vs_ref=r["runout_m"] / rf["runout_m"] - 1,
                  footprint_vs_ref=r["footprint_cells"] / rf["footprint_cells"] - 1)
+        if "summary_runout_m" in r and "summary_runout_m" in rf:
+            r["summary_runout_vs_ref"] = r["summary_runout_m"] / rf["summary_runout_m"] - 1
         rows.append(r)
     res = {"what": __doc__.strip().splitlines()[0], "reference": rf, "runs": rows, "machine": machine()}
     emit(res, out)
