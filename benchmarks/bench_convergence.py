@@ -168,6 +168,14 @@ class Tracer:
     def footprint_cells(self) -> int:
         return self.rec.footprint_cells()
 
+    @property
+    def threshold(self) -> float:
+        """The front threshold the stop rule's front reach reads (engine/solver.py, ``Observer``)."""
+        return self.rec.threshold
+
+    def front_frame(self):
+        return self.rec.front_frame()
+
     def trace(self) -> list[dict]:
         """Per output time: t, steps, runout, footprint, and the stop rules' inputs then."""
         by_t = {round(s[0], 9): s for s in self.steps}
