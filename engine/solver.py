@@ -339,7 +339,7 @@ class Observer:
         history spanning T_w (before it does, neither clause stops the run). A trickle adding a cell now and then, or a tail moving inside the
         footprint, projects to less than that and does not hold the run open; a front still
         advancing does (docs/accuracy-vs-cost.md). Without a footprint to watch, the energy
-        alone."""
+        alone; without a front threshold (``on_output.threshold``), the footprint alone."""
         if self.footprint is None:
             return True
         v = tail_speed(rhs.speed, P.vol, P.active)

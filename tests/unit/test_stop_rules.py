@@ -21,7 +21,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from engine.solver import FRONT_WINDOW, Numerics, Observer, creep_reach, front_projection, tail_speed
+from engine.solver import (
+    FRONT_WINDOW,
+    Numerics,
+    Observer,
+    creep_reach,
+    front_projection,
+    tail_speed,
+)
 
 
 def test_reach_is_the_integral_of_the_decaying_speed():
