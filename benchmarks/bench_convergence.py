@@ -3,7 +3,7 @@ a benchmark, not a test).
 
     python benchmarks/bench_convergence.py stop --scenes incline avaAlr ... [--out ...]
     python benchmarks/bench_convergence.py timestep --scenes incline avaAlr ... [--cfl 0.25 0.125 0.0625]
-    python benchmarks/bench_convergence.py resolution --scenes avaAlr yu_tung_road_like [--spacing 1 1.5 2 3]
+    python benchmarks/bench_convergence.py resolution --scenes avaAlr yu_tung_road_like [--spacing 1 1.5 2 3] [--particles 3000]
 
 Scenes: ``incline`` (scenarios/incline_voellmy.toml: the incline of bench_vs_avaframe.py, 5 m
 cells, Voellmy mu 0.2 / xi 1000, dry), ``yu_tung_road_like``, ``trondheim_flume_rack`` (two
@@ -318,7 +318,10 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "peers" / "data")
     ap.add_argument("--cfl", nargs="+", type=float, default=[0.25, 0.125, 0.0625])
     ap.add_argument("--rules", nargs="+", default=["thesis", "lagrangian"])
-    ap.add_argument("--spacing", nargs="+", type=float, default=[1.0, 1.5, 2.0, 3.0])
+    ap.add_argument("--spacing", nargs="*", type=float, default=[1.0, 1.5, 2.0, 3.0])
+    ap.add_argument("--particles", nargs="*", type=int, default=[],
+                    help="resolution: also runs at these release counts (numerics.particles; the presets "
+                         "before they followed the DTM cell: 800 / 3000 / 12000 on every path)")
     ap.add_argument("--stop-rule", default="energy", help="timestep / resolution: the runs' stop rule")
     ap.add_argument("--end-time", type=float, default=None, help="stop: the long end_time (default 4x the scene's)")
     ap.add_argument("--set", nargs="*", default=[], help="numerics overrides KEY=VALUE (one)")
@@ -368,6 +371,8 @@ def main(argv=None) -> int:
         else:
             for s in a.spacing:
                 log(run(name, a.data, spacing_cells=s, stop_rule=a.stop_rule))
+            for n in a.particles:
+                log(run(name, a.data, particles=n, stop_rule=a.stop_rule))
     emit(out, a.out)
     return 0
 
