@@ -257,10 +257,11 @@ FIDELITY = {
     # Voellmy steady speed by 13 % (test_extremes.py bounds it at 5 %; the thesis rule 4 %). In
     # 1D the thesis rule at 0.25 has the lower Ritter errors (L1 1.12 % against 1.29 %).
     # ``high`` is 0.75x the cell (issue 18 item 3: the coarsest spacing within 1 % of the
-    # finest run, 0.5x; bench_convergence.py resolution, convergence_resolution_fine.json):
-    # on avaAlr 0.75x (3047 nodes) keeps the runout within -0.93 % and the footprint within
-    # -0.43 % of 0.5x (6572 nodes) at a third of its time; 1x keeps the runout (0.00 %) but not
-    # the footprint (+1.65 %), and on Yu Tung-like 1x is +2.3 % in runout against 0.75x's -0.7 %.
+    # finest run; bench_convergence.py resolution, convergence_resolution_fine.json): on avaAlr
+    # 0.75x (3047 nodes) keeps the runout within -0.92 % and the footprint within -0.43 % of
+    # 0.5x (6572 nodes) in 9,350 steps against 12,717; 1x keeps the runout (0.00 %), not the
+    # footprint (+1.65 %). Yu Tung-like's runout does not converge in the spacing (546-581 m
+    # from 0.31x to 2x: two phases, docs/accuracy-vs-cost.md) and does not decide.
     "screening": {"time_step": "thesis", "depth_1d": 6, "max_1d": 600, "spacing_cells": 2.0, "across_1d": 60, "across_2d": 6, "integrator": "heun", "cfl": 0.3},
     "standard": {"time_step": "thesis", "time_step_1d": "thesis", "cfl_1d": 0.25, "depth_1d": 20, "max_1d": 2000, "spacing_cells": 1.0, "across_1d": 200, "across_2d": 12, "integrator": "heun", "cfl": 0.25},
     "high": {"time_step": "thesis", "depth_1d": 60, "max_1d": 6000, "spacing_cells": 0.75, "across_1d": 600, "across_2d": 24, "integrator": "heun", "cfl": 0.25},

@@ -35,8 +35,8 @@ def _scn(fidelity="standard", dim=2, cell=5.0, box_y=(-40.0, 40.0), **num):
 
 
 # high is 0.75x the cell (it was 0.5x): the coarsest spacing within 1 % of the finest run, 0.5x,
-# on avaAlr (runout -0.93 %, footprint -0.43 %; 1x: footprint +1.65 %) and Yu Tung-like (runout
-# -0.69 %); benchmarks/bench_convergence.py resolution, docs/accuracy-vs-cost.md "Resolution".
+# on avaAlr (runout -0.92 %, footprint -0.43 %; 1x: footprint +1.65 %); benchmarks/
+# bench_convergence.py resolution, docs/accuracy-vs-cost.md "Resolution (item 3)".
 @pytest.mark.parametrize("fidelity,factor", [("screening", 2.0), ("standard", 1.0), ("high", 0.75)])
 def test_2d_spacing_follows_the_dtm_cell(fidelity, factor):
     """A 100 m x 120 m release on 5 m cells: 10 / 5 / 3.75 m (the extent floor, 100 m over 6 /
