@@ -256,20 +256,19 @@ FIDELITY = {
     # took 6-40 % more steps on the real paths, and it let a 2 mm layer's front overshoot its
     # Voellmy steady speed by 13 % (test_extremes.py bounds it at 5 %; the thesis rule 4 %). In
     # 1D the thesis rule at 0.25 has the lower Ritter errors (L1 1.12 % against 1.29 %).
-    # ``high`` is 0.75x the cell (issue 18 item 3: the coarsest spacing within 1 % of the
-    # finest run; bench_convergence.py resolution, convergence_resolution_fine.json): on avaAlr
-    # 0.75x (3047 nodes) keeps the runout within -0.92 % and the footprint within -0.43 % of
-    # 0.5x (6572 nodes) in 9,350 steps against 12,717; 1x keeps the runout (0.00 %), not the
-    # footprint (+1.65 %). Yu Tung-like's runout does not converge in the spacing (546-581 m
-    # from 0.31x to 2x: two phases, docs/accuracy-vs-cost.md) and does not decide.
+    # The 2D spacings against the finest run (issue 18 item 3; bench_convergence.py resolution,
+    # convergence_resolution_fine.json): on avaAlr every spacing from 0.5x to 3x keeps the
+    # runout within 1 % of 0.37x (12,313 nodes), so the runout does not choose; with the
+    # footprint too, 0.5x (-0.07 % runout, -0.75 % footprint) is the coarsest spacing that and
+    # every finer one keep within 1 % (0.75x: -0.99 %, -1.18 %), so ``high`` stays 0.5x.
     "screening": {"time_step": "thesis", "depth_1d": 6, "max_1d": 600, "spacing_cells": 2.0, "across_1d": 60, "across_2d": 6, "integrator": "heun", "cfl": 0.3},
     "standard": {"time_step": "thesis", "time_step_1d": "thesis", "cfl_1d": 0.25, "depth_1d": 20, "max_1d": 2000, "spacing_cells": 1.0, "across_1d": 200, "across_2d": 12, "integrator": "heun", "cfl": 0.25},
-    "high": {"time_step": "thesis", "depth_1d": 60, "max_1d": 6000, "spacing_cells": 0.75, "across_1d": 600, "across_2d": 24, "integrator": "heun", "cfl": 0.25},
+    "high": {"time_step": "thesis", "depth_1d": 60, "max_1d": 6000, "spacing_cells": 0.5, "across_1d": 600, "across_2d": 24, "integrator": "heun", "cfl": 0.25},
 }
 
 
 class NumericsSection(_Strict):
-    fidelity: Literal["screening", "standard", "high"] = Field("standard", description="Preset for spacing, integrator, time-step rule and CFL (screening: thesis rule, 0.3; standard: thesis, 0.25; high: thesis, 0.25): the spacing is 2x (screening), 1x (standard) or 0.75x (high) the DTM cell, no coarser than the release's smallest extent over 6 / 12 / 24 nodes (2D); in 1D the release's largest thickness over 6 / 20 / 60 nodes, no coarser than the release length over 60 / 200 / 600 nodes and no finer than over 600 / 2000 / 6000.")
+    fidelity: Literal["screening", "standard", "high"] = Field("standard", description="Preset for spacing, integrator, time-step rule and CFL (screening: thesis rule, 0.3; standard: thesis, 0.25; high: thesis, 0.25): the spacing is 2x (screening), 1x (standard) or 0.5x (high) the DTM cell, no coarser than the release's smallest extent over 6 / 12 / 24 nodes (2D); in 1D the release's largest thickness over 6 / 20 / 60 nodes, no coarser than the release length over 60 / 200 / 600 nodes and no finer than over 600 / 2000 / 6000.")
     spacing: float | None = Field(None, gt=0.0, description="Initial particle spacing (m); default from fidelity.")
     max_particles: int = Field(2_000_000, gt=0, description="Particle budget: a preset spacing that would exceed it is coarsened to it (with a warning); a given spacing or count that exceeds it is refused.")
     particles: int | None = Field(None, gt=0, description="Target particle count of the release (instead of spacing).")

@@ -1,6 +1,6 @@
 """Presets set a resolution of the scene, not a count (engine/scene.py:_spacing):
 
-* 2D: spacing = spacing_cells x the DTM cell (2, 1, 0.75), no coarser than the release's
+* 2D: spacing = spacing_cells x the DTM cell (2, 1, 0.5), no coarser than the release's
   smallest extent over 6 / 12 / 24 nodes; 1D: the release's thickness over 6 / 20 / 60 nodes,
   no coarser than the release length over 60 / 200 / 600 nodes, no finer than over 600 / 2000 /
   6000 (a dam break's wave scales with its depth, not with its reservoir's length);
@@ -34,20 +34,18 @@ def _scn(fidelity="standard", dim=2, cell=5.0, box_y=(-40.0, 40.0), **num):
     return load_scenario(d)
 
 
-# high is 0.75x the cell (it was 0.5x): the coarsest spacing within 1 % of the finest run, 0.5x,
-# on avaAlr (runout -0.92 %, footprint -0.43 %; 1x: footprint +1.65 %); benchmarks/
-# bench_convergence.py resolution, docs/accuracy-vs-cost.md "Resolution (item 3)".
-@pytest.mark.parametrize("fidelity,factor", [("screening", 2.0), ("standard", 1.0), ("high", 0.75)])
+# high stays 0.5x, measured: on avaAlr 0.5x keeps runout -0.07 % and footprint -0.75 % of the
+# 0.37x run, 0.75x -0.99 % and -1.18 % (docs/accuracy-vs-cost.md "Resolution (item 3)").
+@pytest.mark.parametrize("fidelity,factor", [("screening", 2.0), ("standard", 1.0), ("high", 0.5)])
 def test_2d_spacing_follows_the_dtm_cell(fidelity, factor):
-    """A 100 m x 120 m release on 5 m cells: 10 / 5 / 3.75 m (the extent floor, 100 m over 6 /
-    12 / 24 = 16.7 / 8.3 / 4.2 m, is coarser); on 20 m cells the floor takes over."""
-    sc = build_scene(_scn(fidelity, box_y=(-60.0, 60.0)), None)
+    """A 100 m x 80 m release on 5 m cells: 10 / 5 / 2.5 m (the extent floor, 80 m over 6 /
+    12 / 24 = 13.3 / 6.7 / 3.3 m, is coarser); on 20 m cells the floor takes over."""
+    sc = build_scene(_scn(fidelity), None)
     assert sc.spacing == pytest.approx(factor * 5.0)
-    assert sc.n == round(100 / sc.spacing) * round(120 / sc.spacing)
+    assert sc.n == round(100 / sc.spacing) * round(80 / sc.spacing)
     across = {"screening": 6, "standard": 12, "high": 24}[fidelity]
-    coarse = build_scene(_scn(fidelity, cell=20.0, box_y=(-60.0, 60.0)), None)
-    assert coarse.spacing == pytest.approx(min(factor * 20.0, 100.0 / across))
-    assert coarse.spacing < factor * 20.0  # the floor, not the cell, sets it on 20 m cells
+    coarse = build_scene(_scn(fidelity, cell=20.0), None)
+    assert coarse.spacing == pytest.approx(min(factor * 20.0, 80.0 / across))
 
 
 def _scn_1d(fidelity, length, thickness):
@@ -76,7 +74,7 @@ def test_1d_spacing_follows_the_release_depth(fidelity, per_depth, across, most)
 
 
 def test_a_preset_over_the_budget_is_coarsened_with_a_warning():
-    sc = build_scene(_scn("high", max_particles=500), None)  # high wants 30 x 24 = 720 (the 80 m floor, 3.33 m)
+    sc = build_scene(_scn("high", max_particles=500), None)  # high wants 40 x 32 = 1280
     assert sc.n <= 500 * 1.1 and sc.spacing == pytest.approx(math.sqrt(8000.0 / 500))
     assert sc.warnings and "max_particles" in sc.warnings[0] and "coarsened" in sc.warnings[0]
     assert build_scene(_scn("high"), None).warnings == []
