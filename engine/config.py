@@ -256,6 +256,11 @@ FIDELITY = {
     # took 6-40 % more steps on the real paths, and it let a 2 mm layer's front overshoot its
     # Voellmy steady speed by 13 % (test_extremes.py bounds it at 5 %; the thesis rule 4 %). In
     # 1D the thesis rule at 0.25 has the lower Ritter errors (L1 1.12 % against 1.29 %).
+    # The 2D spacings against the finest run (issue 18 item 3; bench_convergence.py resolution,
+    # convergence_resolution_fine.json): on avaAlr every spacing from 0.5x to 3x keeps the
+    # runout within 1 % of 0.37x (12,313 nodes), so the runout does not choose; with the
+    # footprint too, 0.5x (-0.07 % runout, -0.75 % footprint) is the coarsest spacing that and
+    # every finer one keep within 1 % (0.75x: -0.99 %, -1.18 %), so ``high`` stays 0.5x.
     "screening": {"time_step": "thesis", "depth_1d": 6, "max_1d": 600, "spacing_cells": 2.0, "across_1d": 60, "across_2d": 6, "integrator": "heun", "cfl": 0.3},
     "standard": {"time_step": "thesis", "time_step_1d": "thesis", "cfl_1d": 0.25, "depth_1d": 20, "max_1d": 2000, "spacing_cells": 1.0, "across_1d": 200, "across_2d": 12, "integrator": "heun", "cfl": 0.25},
     "high": {"time_step": "thesis", "depth_1d": 60, "max_1d": 6000, "spacing_cells": 0.5, "across_1d": 600, "across_2d": 24, "integrator": "heun", "cfl": 0.25},

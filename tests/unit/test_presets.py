@@ -34,6 +34,8 @@ def _scn(fidelity="standard", dim=2, cell=5.0, box_y=(-40.0, 40.0), **num):
     return load_scenario(d)
 
 
+# high stays 0.5x, measured: on avaAlr 0.5x keeps runout -0.07 % and footprint -0.75 % of the
+# 0.37x run, 0.75x -0.99 % and -1.18 % (docs/accuracy-vs-cost.md "Resolution (item 3)").
 @pytest.mark.parametrize("fidelity,factor", [("screening", 2.0), ("standard", 1.0), ("high", 0.5)])
 def test_2d_spacing_follows_the_dtm_cell(fidelity, factor):
     """A 100 m x 80 m release on 5 m cells: 10 / 5 / 2.5 m (the extent floor, 80 m over 6 /
