@@ -67,60 +67,100 @@ def yu_tung():
     _write(HERE / "yu_tung_like_erodible.tif", ero, x0, ytop, cell, "EPSG:2326")
 
 
-def johnsons_landing():
+def _path_frame(X, Y, pts, sp, alpha=0.5, chunk=4000):
+    """The distance ``d`` of every cell from a densely sampled centreline (points ``pts``, along-path
+    coordinate ``sp``) and a continuous along-path coordinate ``s``: the mean of ``sp`` weighted by
+    exp(-(|P - q| - d) / (alpha d)). Near the path the weights are symmetric about the nearest
+    point, so s is its along-path coordinate (the projection); where two stretches of the path are
+    about equally near (the inside of the bend, the ground between the upper and the mid channel)
+    s blends theirs over a width ~ alpha d instead of jumping, as a nearest-segment s does."""
+    P = np.column_stack([X.ravel(), Y.ravel()])
+    d = np.empty(len(P))
+    s = np.empty(len(P))
+    for a in range(0, len(P), chunk):
+        D = np.hypot(P[a:a + chunk, 0:1] - pts[None, :, 0], P[a:a + chunk, 1:2] - pts[None, :, 1])
+        dm = D.min(axis=1)
+        w = np.exp(-(D - dm[:, None]) / (alpha * np.maximum(dm, 1.0))[:, None])
+        d[a:a + chunk] = dm
+        s[a:a + chunk] = (w * sp[None, :]).sum(axis=1) / w.sum(axis=1)
+    return s.reshape(X.shape), d.reshape(X.shape)
+
+
+JL_GRAD_BOUND = 1.5  # max |grad Z| of the Johnsons stand-in (johnsons_landing_check)
+
+
+def johnsons_landing_surface():
+    """The Johnsons Landing-like stand-in: (z, release thickness, zones, transform origin, cell).
+
+    The centreline: an upper channel from (100, 1250) m heading +x for 900 m (continued 300 m
+    upslope, so that the head has no end), a 70 deg bend to the right (radius 250 m), a mid channel
+    500 m at 20 deg, then the bench at 4 deg (the centreline runs on 1500 m past the mid channel).
+    The floor's profile follows the along-path coordinate s (_path_frame: continuous, so Z has no
+    seams); a V channel 80 m wide and 25 m deep, whose valley sides rise at 0.35 beyond it, widens
+    over the first 200 m of the bench (a half cosine in s) to 600 m and 3 m deep."""
     cell = 10.0
     nx, ny = 230, 150
     x0, ytop = 505000.0, 5560000.0  # NAD83 / UTM 11N
     X, Y = np.meshgrid((np.arange(nx) + 0.5) * cell, ytop - (np.arange(ny) + 0.5) * cell - (ytop - 1500.0))
-    # path: upper channel from (100, 1250) heading +x for 900 m, a 70 deg bend to the right
-    # (radius 250 m), a mid channel 500 m, then the bench.
     R = 250.0
     p0 = np.array([100.0, 1250.0])
     L1, L2 = 900.0, 500.0
     turn = math.radians(70.0)
     c = p0 + np.array([L1, -R])  # bend centre (turning right, toward -y)
-    # along-path distance s and signed offset d of every cell from the path
-    s = np.full(X.shape, np.inf)
-    d = np.full(X.shape, np.inf)
-    # segment 1
-    t1 = np.clip(X - p0[0], 0, L1)
-    d1 = np.hypot(X - (p0[0] + t1), Y - p0[1])
-    m = d1 < np.abs(d)
-    s[m], d[m] = t1[m], d1[m]
-    # arc
-    ang = np.arctan2(Y - c[1], X - c[0])  # starts at +90 deg, goes clockwise to 90-70 deg
-    a0 = math.pi / 2
-    aa = np.clip(a0 - ang, 0, turn)
-    px = c[0] + R * np.cos(a0 - aa)
-    py = c[1] + R * np.sin(a0 - aa)
-    da = np.hypot(X - px, Y - py)
-    m = da < d
-    s[m], d[m] = L1 + R * aa[m], da[m]
-    # segment 2 and the bench beyond it
+    ds = 2.0  # centreline sampling
+    s1 = np.arange(-300.0, L1, ds)
+    seg1 = np.column_stack([p0[0] + s1, np.full_like(s1, p0[1])])
+    aa = np.arange(0.0, R * turn, ds) / R  # arc: from +90 deg clockwise to 90 - 70 deg about c
+    arc = np.column_stack([c[0] + R * np.cos(math.pi / 2 - aa), c[1] + R * np.sin(math.pi / 2 - aa)])
     e = np.array([math.cos(-turn), math.sin(-turn)])
-    q0 = np.array([c[0] + R * math.cos(a0 - turn), c[1] + R * math.sin(a0 - turn)])
-    t2 = np.clip((X - q0[0]) * e[0] + (Y - q0[1]) * e[1], 0, 2000.0)
-    d2 = np.hypot(X - (q0[0] + t2 * e[0]), Y - (q0[1] + t2 * e[1]))
-    m = d2 < d
-    s[m], d[m] = L1 + R * turn + t2[m], d2[m]
+    q0 = c + R * np.array([math.cos(math.pi / 2 - turn), math.sin(math.pi / 2 - turn)])
+    t2 = np.arange(0.0, 2000.0 + ds, ds)
+    seg2 = q0[None, :] + t2[:, None] * e[None, :]
+    pts = np.vstack([seg1, arc, seg2])
+    sp = np.concatenate([s1, L1 + R * aa, L1 + R * turn + t2])
+    s, d = _path_frame(X, Y, pts, sp)
     Lb = L1 + R * turn  # start of the mid channel
     Lc = Lb + L2  # start of the bench
-    ss = np.linspace(0, s.max() + 10, 4000)
-    sl = np.where(ss < Lb, math.tan(math.radians(32.0)), np.where(ss < Lc, math.tan(math.radians(20.0)),
-                                                                   math.tan(math.radians(4.0))))
-    zs = np.concatenate(([0.0], np.cumsum(sl[:-1] * np.diff(ss))))
-    zprof = np.interp(s, ss, zs.max() - zs)
-    half = np.where(s < Lc, 40.0, 300.0)  # channel half-width; the bench is wide
-    depth = np.where(s < Lc, 25.0, 3.0)
+    t32, t20, t4 = (math.tan(math.radians(a)) for a in (32.0, 20.0, 4.0))
+
+    def drop(s):  # the floor's fall from s = 0
+        return t32 * np.minimum(s, Lb) + t20 * np.clip(s - Lb, 0.0, L2) + t4 * np.maximum(s - Lc, 0.0)
+
+    zprof = 100.0 + drop(float(s.max()) + 10.0) - drop(s)  # the floor 100 m up 10 m past the lowest cell
+    b = 0.5 - 0.5 * np.cos(math.pi * np.clip((s - Lc) / 200.0, 0.0, 1.0))  # mid channel -> bench
+    half = 40.0 + (300.0 - 40.0) * b  # channel half-width; the bench is wide
+    depth = 25.0 + (3.0 - 25.0) * b
     cut = depth * np.clip(1.0 - d / half, 0.0, None)
     walls = 0.35 * np.clip(d - half, 0.0, None)  # valley sides rise beyond the channel
-    z = zprof + walls - cut + 100.0
-    _write(HERE / "johnsons_landing_like_dtm.tif", z, x0, ytop, cell, "EPSG:26911")
+    z = zprof + walls - cut
     rel = np.zeros_like(z)
     box = (s > 20) & (s < 320) & (d < 30)
     rel[box] = _uniform_thickness(z, box, cell, 320000.0)
-    _write(HERE / "johnsons_landing_like_release.tif", rel, x0, ytop, cell, "EPSG:26911")
     zones = np.where(s < Lb, 1, np.where(s < Lc, 2, 3)).astype(np.float32)
+    return z, rel, zones, (x0, ytop), cell
+
+
+def johnsons_landing_check(z, cell, bound=JL_GRAD_BOUND):
+    """(max |grad Z|, max step between 4- and 8-neighbours); raises if |grad Z| >= bound or a
+    step exceeds bound x the neighbours' distance. The steepest designed slopes are the channel's
+    banks (25 m over 40 m across a 32 deg floor: |grad Z| = hypot(0.625, 0.625) = 0.88); a
+    nearest-segment along-path distance made seams of |grad Z| up to ~100 (steps of 919 m)."""
+    gy, gx = np.gradient(z.astype(np.float64), cell)
+    g = float(np.hypot(gx, gy).max())
+    steps = [(np.abs(np.diff(z, axis=0)).max(), cell), (np.abs(np.diff(z, axis=1)).max(), cell),
+             (np.abs(z[1:, 1:] - z[:-1, :-1]).max(), cell * math.sqrt(2.0)),
+             (np.abs(z[1:, :-1] - z[:-1, 1:]).max(), cell * math.sqrt(2.0))]
+    worst = max(st / dist for st, dist in steps)
+    if g >= bound or worst > bound:
+        raise ValueError(f"Johnsons stand-in: max |grad Z| {g:.2f}, max step / distance {worst:.2f} (bound {bound})")
+    return g, float(max(st for st, _ in steps))
+
+
+def johnsons_landing():
+    z, rel, zones, (x0, ytop), cell = johnsons_landing_surface()
+    johnsons_landing_check(z, cell)
+    _write(HERE / "johnsons_landing_like_dtm.tif", z, x0, ytop, cell, "EPSG:26911")
+    _write(HERE / "johnsons_landing_like_release.tif", rel, x0, ytop, cell, "EPSG:26911")
     _write(HERE / "johnsons_landing_like_zones.tif", zones, x0, ytop, cell, "EPSG:26911")
 
 
@@ -143,7 +183,12 @@ def yu_tung_observed():
 
 
 if __name__ == "__main__":
-    yu_tung()
-    yu_tung_observed()
-    johnsons_landing()
+    import sys
+
+    which = set(sys.argv[1:]) or {"yu_tung", "johnsons"}  # e.g. `make_standins.py johnsons`
+    if "yu_tung" in which:
+        yu_tung()
+        yu_tung_observed()
+    if "johnsons" in which:
+        johnsons_landing()
     print("written:", sorted(p.name for p in HERE.glob("*.tif")))
