@@ -429,7 +429,7 @@ def real_rows(runs: dict) -> list[tuple]:
                      "25-35 ('as the flow travelled down on to the bench', 5.5.3)", "25-35 (super-elevation)",
                      f"{v_mid:.1f} ({more})", "within 25-35",
                      "met here, not asserted: a test of it would run this file at standard (~3 min); at "
-                     "screening (10 m nodes) a lone 0.37 m node crossing the stand-in's DTM steps (|grad Z| 10-22) reads ~800 m/s (docs/validation-real-cases-reading.md)" if ok else "not met: reported, not asserted"))
+                     "screening (10 m nodes) it reads 125 m/s (docs/validation-real-cases-reading.md)" if ok else "not met: reported, not asserted"))
         more = "; ".join(f"{lab.split(', ', 1)[1]}: {max(r['mean_speed_ms']):.1f}" for lab, r in others)
         rows.append((case, "peak of the volume-weighted mean speed (m/s)", "Fig. 5-24 (no number in the text)", "-",
                      f"{max(jl['mean_speed_ms']):.1f} ({more})", "measured", "-"))
@@ -478,8 +478,8 @@ def real_section(runs: dict) -> str:
             "largest x of the cells deeper than report.front_threshold (the channel runs along +x), its speed the "
             "centred difference over the neighbouring outputs (1 s apart); Johnsons' front speed down the mid "
             "channel is the 500 m of the stand-in's mid channel over the time between the first outputs (2 s apart) "
-            "that reach zone 2 and zone 3, so it is resolved to about one output interval (27.8 and 35.7 m/s are 18 "
-            "and 14 s). The readings and what keeps each number off: the section after the table.\n\n"
+            "that reach zone 2 and zone 3, so it is resolved to about one output interval (500 m over 14, 16 or 18 s "
+            "is 35.7, 31.2 or 27.8 m/s). The readings and what keeps each number off: the section after the table.\n\n"
             "| case | quantity | thesis (where) | observed | engine | bound | asserted by |\n|---|---|---|---|---|---|---|\n")
     body = "".join("| " + " | ".join(str(x) for x in row) + " |\n" for row in real_rows(runs))
     notes = REAL_NOTES_FILE.read_text() if REAL_NOTES_FILE.exists() else ""

@@ -69,7 +69,10 @@ def test_johnsons_obstruction_keeps_deposit_in_the_upper_channel(tmp_path):
     over 1 % of the release. Before the limit the south jet also reached the stand-in's 190 m
     step at the bend centre, where the curvature term fed itself and threw nodes to 442 m/s
     (88 m/s with it); the wall itself made no energy (each node's v^2/2 + g Z, read at 60
-    steps over 0-28 s, stayed below its start from 8 s on, through the impact at 17-25 s)."""
+    steps over 0-28 s, stayed below its start from 8 s on, through the impact at 17-25 s).
+    Those figures are on the earlier, seamed stand-in; on the seamless one (make_standins.py,
+    tests/unit/test_standin_terrain.py) the wall keeps 55,201 of 317,926 m3 (17 %) in zone 1, the
+    peak is 72.1 m/s and nothing leaves the DTM; without the wall zone 1 keeps 0."""
     wall = read_toml(SCEN / "johnsons_landing_like_thesis.toml")["zones"]["walls"]
     free = _johnsons(tmp_path, "free", fidelity="standard")
     held = _johnsons(tmp_path, "wall", wall, fidelity="standard")
