@@ -76,7 +76,9 @@ class Walls:
 class Drag:
     """Interaction drag between the phases, exact over dt, pairwise and conservative
     (engine/twophase.py), at the step's new positions; ``last_impulse`` is the net momentum
-    exchanged (round-off) for diagnostics."""
+    exchanged (round-off) for diagnostics. The pairs relax their local relative velocity (the
+    own-phase velocity gradients' offset taken out, ``twophase.drag_exchange``), in 1D and 2D:
+    without it a locked drag diffuses the velocity once per step (docs/accuracy-vs-cost.md)."""
 
     def __init__(self, model, phys, num):
         self.model = model
@@ -91,6 +93,7 @@ class Drag:
         self.dv = np.zeros((n, 2))
         self.imp = np.zeros((n, 2))
         self.G = np.zeros((n, 2, 2))  # own-phase velocity gradients (the pairs' local relative velocity)
+        self.limit = num.dim == 2  # drag_exchange's offset limit |Gbar d| <= |v_j - v_i|
         self.cap = -1
         self.last_impulse = 0.0
 
@@ -117,13 +120,14 @@ class Drag:
         twophase.drag_fmax(P.active, n, self.k_tot, self.F_tot, nl.off, self.pj, self.cnt, self.F_max)
         v0 = inc.v0 if inc is not None else None
         forced = v0 is not None and v0.shape == P.v.shape
-        if num.dim == 1:
-            # the pairs' local relative velocity (1D only: in 2D the least-squares gradient of a
-            # narrow flume's few nodes across is ill-conditioned and the offset destabilised a
-            # two-phase run; there G stays 0, the plain pairwise difference)
-            twophase.velocity_gradient(P.x, P.v, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim, nl.off,
-                                       nl.nbr, self.G)
-        twophase.drag_exchange(P.x, P.v, v0 if forced else P.v, forced, self.G, mass, P.active, n, self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
+        # the pairs' local relative velocity w_ij = v_j - v_i - Gbar_ij (x_j - x_i) (thesis eq. 3.174's
+        # drag acts on the relative velocity at one point); in 2D with velocity_gradient's guard
+        # (G = 0 where the own-phase neighbours lie nearly on a line) and drag_exchange's limit
+        # |Gbar_ij (x_j - x_i)| <= |v_j - v_i| (self.limit, 2D only: 1D needs no limit and stays as it was)
+        twophase.velocity_gradient(P.x, P.v, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim, nl.off,
+                                   nl.nbr, self.G)
+        twophase.drag_exchange(P.x, P.v, v0 if forced else P.v, forced, self.G, self.limit, mass, P.active, n,
+                               self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
                                self.k_pair, self.cnt, self.dv, self.imp)
         P.v += self.dv
         if num.dim == 1:

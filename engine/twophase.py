@@ -307,6 +307,10 @@ def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
         F_max[i] = m
 
 
+# velocity_gradient's 2D guard: G = 0 where det(M) <= LSQ_DET_MIN (tr(M) / 2)^2 (neighbours nearly on a line)
+LSQ_DET_MIN = 0.25
+
+
 @njit(parallel=True, nogil=True, fastmath=False, cache=True)
 def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G):
     """G[i] = the own-phase velocity gradient at node i, ``G[i, a, b] = d v_a / d x_b``, by the
@@ -314,7 +318,20 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
     ``B = sum_j w_ij (v_j - v_i) d_ij^T``, ``d_ij = x_j - x_i``, ``w_ij = -W'(r)/r`` over the
     own phase's real neighbours within the support: exact for a linear velocity field,
     also one-sided at a front or a wall (ghosts excluded); 0 with fewer neighbours than the
-    dimension needs. 1D: only ``G[i, 0, 0]``."""
+    dimension needs. 1D: only ``G[i, 0, 0]``.
+
+    2D guard: ``G[i] = 0`` where ``det(M) <= LSQ_DET_MIN (tr(M) / 2)^2`` (``LSQ_DET_MIN`` =
+    0.25: M's eigenvalue ratio ``lambda_min / lambda_max <= 7 - sqrt(48) = 0.072``, the
+    neighbours' spread across their main direction under 0.27 of that along it), i.e. where
+    node i's own-phase neighbours lie nearly on a line (a thin front, a deposit's edge, a
+    narrow flume's few nodes across). There ``M`` is near-singular and the gradient across the
+    line is fitted to the velocities' scatter over a tiny offset: on Yu Tung-like such gradients
+    put 1e6-1e8 m/s into the drag (``drag_exchange``'s offset ``Gbar (x_j - x_i)``). The plain
+    difference ``v_j - v_i`` is used there instead (the uncorrected drag: a local diffusion,
+    but bounded). The test does not depend on the axes: it also holds where ``det(M) <= 0.25
+    mxx myy`` (the neighbours' offsets correlated, a line at an angle to the axes; since
+    ``mxx myy <= (tr(M) / 2)^2``) and where a line along x or y has a tiny scatter across it
+    (``mxy`` = 0, ``myy`` ~ 0), which the correlation alone does not see."""
     sup = support(kernel_id)
     for i in prange(nreal):
         G[i, 0, 0] = 0.0
@@ -359,7 +376,8 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
                 G[i, 0, 0] = bxx / mxx
             continue
         det = mxx * myy - mxy * mxy
-        if not det > 1e-12 * (mxx * myy + 1e-300):
+        htr = 0.5 * (mxx + myy)  # tr(M) / 2
+        if not det > LSQ_DET_MIN * htr * htr or not det > 0.0:
             continue
         ixx = myy / det
         ixy = -mxy / det
@@ -371,7 +389,8 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
 
 
 @njit(parallel=True, nogil=True, fastmath=False, cache=True)
-def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
+def drag_exchange(x, v, v0, forced, G, limit, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt,
+                  dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check).
 
     ``v`` are the velocities after the step's other forces, ``v0`` those at its start. With
@@ -393,7 +412,25 @@ def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max,
     difference over the pair's distance, and a stiff drag relaxing it averages each phase's
     velocity over the kernel at every step: a viscosity that held a locked, frictionless
     two-phase dam break 30 % behind Ritter's front. ``w_ji = -w_ij``: the exchange stays
-    equal and opposite. Pass ``G = 0`` for the uncorrected difference (``substeps.Drag`` does in 2D)."""
+    equal and opposite. Pass ``G = 0`` for the uncorrected difference.
+
+    The drag is that of thesis eq. 3.174, ``C h (v_w - v_s)``: a force on the relative velocity
+    of the two phases *at the same point*. Relaxing the raw ``v_j - v_i`` of a solid and a
+    fluid node a kernel length apart instead, a locked drag (tau << dt) moves every node most of
+    the way to the other phase's kernel mean at every step, whatever dt: a numerical velocity
+    diffusion of about h^2 / dt that grows as dt shrinks (2D Yu Tung-like's runout 514 / 530 /
+    558 m at CFL 0.25 / 0.125 / 0.0625, docs/accuracy-vs-cost.md). The offset takes it out.
+
+    With ``limit`` (``substeps.Drag`` sets it in 2D) each pair's offset ``o = Gbar_ij (x_j - x_i)``
+    is scaled down to at most the raw difference's length, ``|o| <= |v_j - v_i|`` (direction
+    kept): the offset can only remove the pair's own velocity difference, never add a larger
+    one. A 2D least-squares gradient that ``velocity_gradient``'s guard lets through can still be
+    poor where the neighbours are few, and a gradient guarded by ``det(M) <= 0.25 mxx myy``
+    alone spiked a node to 56-1412 m/s on Yu Tung-like. With the limit ``|w_ij| <= 2 |v_j -
+    v_i|``: a pair's exchange is never more than twice the uncorrected one's. For a smooth field
+    it does not bind (``u = U sin(k x)`` with exact gradients: ``|o| / |v_j - v_i| = (k d / 2)
+    cot(k d / 2) < 1``). In 1D (``limit`` false) the offset is not limited: one neighbour each
+    side fits the 1D gradient well, and the 1D dam breaks stay as they were."""
     for i in prange(nreal):
         dv[i, 0] = 0.0
         dv[i, 1] = 0.0
@@ -428,8 +465,18 @@ def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max,
             dy = x[j, 1] - x[i, 1]
             ox = 0.5 * ((G[i, 0, 0] + G[j, 0, 0]) * dx + (G[i, 0, 1] + G[j, 0, 1]) * dy)
             oy = 0.5 * ((G[i, 1, 0] + G[j, 1, 0]) * dx + (G[i, 1, 1] + G[j, 1, 1]) * dy)
-            wx = v[j, 0] - v[i, 0] - ox
-            wy = v[j, 1] - v[i, 1] - oy
+            rx = v[j, 0] - v[i, 0]
+            ry = v[j, 1] - v[i, 1]
+            if limit:
+                # |o| <= |v_j - v_i| (symmetric in i, j: the exchange stays equal and opposite)
+                o2 = ox * ox + oy * oy
+                r2 = rx * rx + ry * ry
+                if o2 > r2:
+                    sc = math.sqrt(r2 / o2)
+                    ox *= sc
+                    oy *= sc
+            wx = rx - ox
+            wy = ry - oy
             if forced:
                 w0x = v0[j, 0] - v0[i, 0] - ox
                 w0y = v0[j, 1] - v0[i, 1] - oy
