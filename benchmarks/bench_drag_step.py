@@ -11,14 +11,19 @@ applied ``T / dt`` times is the field it started from. Set-up: a saturated 1D la
 porosity 0.6, 0.5 m spacing, the locked drag of V_T = 0.01 m/s, tau = 0.6 ms << dt) carrying
 ``u(x) = U sin(2 pi x / 12 m)`` (U = 1 m/s) in both phases; the drag step alone, positions
 fixed, T = 0.2 s with dt = 0.02, 0.01 and 0.005 s (10, 20, 40 steps). Measured over the
-interior nodes (5 m from the walls): the largest change of a node's velocity, over U.
+interior nodes (5 m from the walls): the largest change of a node's velocity, over U. The same
+in 2D (``dimension = 2`` rows): a 40 m x 16 m layer with side walls, 0.5 m lattice, the same
+``u(x)`` along x; the change's length ``|v - (u, 0)|`` over U.
 
 A consistent step gives a change that does not grow as dt shrinks. The pairwise exchange of
 ``twophase.drag_exchange`` relaxes ``v_j - v_i`` of a solid and a fluid node a kernel length
 apart: in the stiff limit it moves each node part of the way to the other phase's kernel mean
 at every step, whatever dt, a velocity diffusion ~ h^2 / dt (an increment per step that is not
-proportional to dt), so the loss doubles each time dt halves. docs/accuracy-vs-cost.md gives the
-figures and what they do to the Yu Tung-like runout.
+proportional to dt), so the loss doubles each time dt halves: 8.8 / 16.6 / 30.2 % of U in 1D,
+8.3 / 15.7 / 28.7 % in 2D (over 10 / 20 / 40 steps). The pairs' local relative velocity
+``v_j - v_i - Gbar (x_j - x_i)`` (now in 1D and 2D) leaves 0.26 / 0.51 / 1.01 % in 1D and
+0.23 / 0.45 / 0.90 % in 2D: still per step (the field's cubic part), 34 times less.
+docs/accuracy-vs-cost.md gives the figures and what they do to the Yu Tung-like runout.
 """
 
 from __future__ import annotations
@@ -43,12 +48,22 @@ RHO_S, RHO_W, N_POR, H = 2500.0, 1000.0, 0.6, 2.0
 LENGTH, U, WAVE, T = 40.0, 1.0, 12.0, 0.2
 
 
-def _drag_loss(dt: float) -> float:
-    """max |v(T) - u| over the interior nodes after T / dt drag steps."""
+WIDTH = 16.0  # the 2D layer's width (y in [-8, 8] m)
+
+
+def _drag_loss(dt: float, dim: int = 1) -> float:
+    """max |v(T) - u| over the interior nodes after T / dt drag steps (``dim`` 2: the same
+    field ``u(x)`` on a 2D layer of 80 x 32 nodes per phase, side walls; interior 5 m from
+    every wall)."""
+    terrain = {"kind": "plane", "slope_deg": 0.0, "length": LENGTH, "cell": 0.5, "end_walls": True}
+    box = {"x": [0.0, LENGTH], "thickness": H}
+    if dim == 2:
+        terrain.update(width=WIDTH, side_walls=True)
+        box["y"] = [-0.5 * WIDTH, 0.5 * WIDTH]
     scn = load_scenario({
-        "scenario": {"name": "locked-drag", "end_time": T, "dimension": 1},
-        "terrain": {"kind": "plane", "slope_deg": 0.0, "length": LENGTH, "cell": 0.5, "end_walls": True},
-        "release": {"box": {"x": [0.0, LENGTH], "thickness": H}, "solid_fraction": 1.0 - N_POR},
+        "scenario": {"name": "locked-drag", "end_time": T, "dimension": dim},
+        "terrain": terrain,
+        "release": {"box": box, "solid_fraction": 1.0 - N_POR},
         "material": {"rho_s": RHO_S, "rho_w": RHO_W},
         "model": {"phases": 2, "rheology": {"law": "frictional", "mu": 0.5},
                   "fluid_rheology": {"law": "newtonian", "mu": 1e-3},
@@ -73,7 +88,9 @@ def _drag_loss(dt: float) -> float:
     for _ in range(int(round(T / dt))):
         drag(P, rhs0, inc, dt)
     mid = (P.x[:, 0] > 5.0) & (P.x[:, 0] < LENGTH - 5.0) & P.active
-    return float(np.abs(P.v[mid, 0] - u[mid]).max())
+    if dim == 2:
+        mid &= np.abs(P.x[:, 1]) < 0.5 * WIDTH - 5.0
+    return float(np.hypot(P.v[mid, 0] - u[mid], P.v[mid, 1]).max())
 
 
 DTS = (0.02, 0.01, 0.005)
@@ -88,12 +105,17 @@ def main(argv=None) -> int:
     from benchmarks.bench_rhs import emit, machine
 
     numba.set_num_threads(1)
-    losses = [_drag_loss(dt) for dt in DTS]
+    runs = []
+    for dim in (1, 2):
+        for dt in DTS:
+            e = _drag_loss(dt, dim)
+            runs.append({"dimension": dim, "dt_s": dt, "steps": int(round(T / dt)), "max_change_ms": e,
+                         "max_change_over_U": e / U})
+            print(f"{dim}D dt {dt:g} s ({runs[-1]['steps']} steps): max change {100 * e / U:.3f} % of U", flush=True)
     emit({"study": "drag_step", "machine": {**machine(), "threads": 1},
           "closed_form": "velocity field unchanged (no relative velocity): loss 0",
           "T_s": T, "U_ms": U, "wavelength_m": WAVE, "spacing_m": 0.5, "V_T": 0.01,
-          "runs": [{"dt_s": dt, "steps": int(round(T / dt)), "max_change_ms": e, "max_change_over_U": e / U}
-                   for dt, e in zip(DTS, losses, strict=True)]}, a.out)
+          "width_2d_m": WIDTH, "runs": runs}, a.out)
     return 0
 
 
