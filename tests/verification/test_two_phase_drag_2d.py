@@ -189,7 +189,8 @@ def _drag_step(x, phase, v, G, hsm, off, nbr, kernel_id, dt=0.01, limit=True):
     from engine.law_params import DRAG
 
     n = len(x)
-    scn = _ls({"scenario": {"end_time": 1.0, "dimension": 2}, "terrain": {"kind": "plane", "length": 10.0, "width": 10.0},
+    scn = _ls({"scenario": {"end_time": 1.0, "dimension": 2},
+               "terrain": {"kind": "plane", "length": 10.0, "width": 10.0},
                "release": {"box": {"x": [1.0, 2.0], "y": [-1.0, 1.0], "thickness": H}, "solid_fraction": 0.4},
                "model": {"phases": 2, "interaction": {"law": "anderson_jackson", "V_T": 0.01, "m": 1.0},
                          "fluid_rheology": {"law": "newtonian", "mu": 1e-3}}})
