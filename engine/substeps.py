@@ -94,6 +94,10 @@ class Drag:
         self.imp = np.zeros((n, 2))
         self.G = np.zeros((n, 2, 2))  # own-phase velocity gradients (the pairs' local relative velocity)
         self.limit = num.dim == 2  # drag_exchange's offset limit |Gbar d| <= |v_j - v_i|
+        # velocity_gradient's edge guard (2D only): G = 0 where the own-phase neighbours are one-sided
+        from engine.twophase import LSQ_EDGE_MAX
+
+        self.edge = LSQ_EDGE_MAX if num.dim == 2 else 0.0
         self.cap = -1
         self.last_impulse = 0.0
 
@@ -122,10 +126,11 @@ class Drag:
         forced = v0 is not None and v0.shape == P.v.shape
         # the pairs' local relative velocity w_ij = v_j - v_i - Gbar_ij (x_j - x_i) (thesis eq. 3.174's
         # drag acts on the relative velocity at one point); in 2D with velocity_gradient's guard
-        # (G = 0 where the own-phase neighbours lie nearly on a line) and drag_exchange's limit
+        # (G = 0 where the own-phase neighbours lie nearly on a line or are one-sided: a front, an
+        # edge, where the fit would take the phases' slip for a gradient) and drag_exchange's limit
         # |Gbar_ij (x_j - x_i)| <= |v_j - v_i| (self.limit, 2D only: 1D needs no limit and stays as it was)
         twophase.velocity_gradient(P.x, P.v, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim, nl.off,
-                                   nl.nbr, self.G)
+                                   nl.nbr, self.G, self.edge)
         twophase.drag_exchange(P.x, P.v, v0 if forced else P.v, forced, self.G, self.limit, mass, P.active, n,
                                self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
                                self.k_pair, self.cnt, self.dv, self.imp)

@@ -309,10 +309,13 @@ def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
 
 # velocity_gradient's 2D guard: G = 0 where det(M) <= LSQ_DET_MIN (tr(M) / 2)^2 (neighbours nearly on a line)
 LSQ_DET_MIN = 0.25
+# velocity_gradient's 2D edge guard: G = 0 where the own-phase neighbours' kernel-weighted centroid
+# lies more than LSQ_EDGE_MAX h from the node (one-sided: a front, a lateral edge)
+LSQ_EDGE_MAX = 0.2
 
 
 @njit(parallel=True, nogil=True, fastmath=False, cache=True)
-def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G):
+def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G, edge=0.0):
     """G[i] = the own-phase velocity gradient at node i, ``G[i, a, b] = d v_a / d x_b``, by the
     kernel-weighted least squares ``G = B M^-1`` with ``M = sum_j w_ij d_ij d_ij^T``,
     ``B = sum_j w_ij (v_j - v_i) d_ij^T``, ``d_ij = x_j - x_i``, ``w_ij = -W'(r)/r`` over the
@@ -331,7 +334,24 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
     but bounded). The test does not depend on the axes: it also holds where ``det(M) <= 0.25
     mxx myy`` (the neighbours' offsets correlated, a line at an angle to the axes; since
     ``mxx myy <= (tr(M) / 2)^2``) and where a line along x or y has a tiny scatter across it
-    (``mxy`` = 0, ``myy`` ~ 0), which the correlation alone does not see."""
+    (``mxy`` = 0, ``myy`` ~ 0), which the correlation alone does not see.
+
+    2D edge guard (``edge`` > 0; ``substeps.Drag`` passes ``LSQ_EDGE_MAX`` = 0.2 in 2D, 0 in
+    1D): ``G[i] = 0`` also where the own-phase neighbours are one-sided, their kernel-weighted
+    centroid ``|sum_j W_ij d_ij| / sum_j W_ij`` more than ``edge h_i`` from node i (measured on a
+    0.5 m lattice, h = 0.65 m: 0 inside, 0.02-0.03 h on the row next to a straight edge, 0.38 h
+    on the edge's row, 0.67 h at a corner): a front, a lateral edge. There the
+    one-sided fit takes the phases' relative velocity for the flow's own velocity difference
+    (a fluid node slipping ahead of the solid front is fitted as a stretching fluid field), the
+    offset ``Gbar (x_j - x_i)`` cancels the slip, and the drag stops holding the phases
+    together: with the guards above only, two fluid nodes left Yu Tung-like's solid front (111
+    m ahead at 15 s, 49 m/s against the solid's 30 m/s), and a fluid node at the lateral corner
+    of a locked block on a 25 deg plane ran free (15.4 m ahead;
+    tests/verification/test_two_phase_front_2d.py). With G = 0 at the edges the drag there is
+    the uncorrected one (its local diffusion holds the front together, as before the
+    correction); the interior keeps the local relative velocity. Neither the mixture's
+    gradient (both phases' neighbours: 13.5 m) nor the solid phase's field at both nodes (11.2
+    m) held that block's front (docs/accuracy-vs-cost.md)."""
     sup = support(kernel_id)
     for i in prange(nreal):
         G[i, 0, 0] = 0.0
@@ -347,6 +367,9 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
         bxy = 0.0
         byx = 0.0
         byy = 0.0
+        a0 = 0.0
+        ax = 0.0
+        ay = 0.0
         for k in range(off[i], off[i + 1]):
             j = nbr[k]
             if j >= nreal or phase[j] != phase[i] or not active[j]:
@@ -358,10 +381,13 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
             if r2 >= (sup * hsm_ij) ** 2 or r2 == 0.0:
                 continue
             r = math.sqrt(r2)
-            _, dw = W_dW(kernel_id, r, hsm_ij, dim)
+            wk, dw = W_dW(kernel_id, r, hsm_ij, dim)
             w = -dw / r
             if w <= 0.0:
                 continue
+            a0 += wk
+            ax += wk * dx
+            ay += wk * dy
             dvx = v[j, 0] - v[i, 0]
             dvy = v[j, 1] - v[i, 1]
             mxx += w * dx * dx
@@ -375,6 +401,8 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
             if mxx > 0.0:
                 G[i, 0, 0] = bxx / mxx
             continue
+        if edge > 0.0 and not math.sqrt(ax * ax + ay * ay) <= edge * hsm[i] * a0:
+            continue  # one-sided neighbours (a front, an edge): G = 0
         det = mxx * myy - mxy * mxy
         htr = 0.5 * (mxx + myy)  # tr(M) / 2
         if not det > LSQ_DET_MIN * htr * htr or not det > 0.0:
