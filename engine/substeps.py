@@ -77,7 +77,8 @@ class Drag:
     """Interaction drag between the phases, exact over dt, pairwise and conservative
     (engine/twophase.py), at the step's new positions; ``last_impulse`` is the net momentum
     exchanged (round-off) for diagnostics. The pairs relax their local relative velocity (the
-    own-phase velocity gradients' offset taken out, ``twophase.drag_exchange``), in 1D and 2D:
+    velocity gradients' offset taken out, ``twophase.drag_exchange``: 1D each node's own
+    phase's gradient, 2D the solid phase's field's with three guards), in 1D and 2D:
     without it a locked drag diffuses the velocity once per step (docs/accuracy-vs-cost.md)."""
 
     def __init__(self, model, phys, num):
@@ -98,6 +99,10 @@ class Drag:
         from engine.twophase import LSQ_EDGE_MAX
 
         self.edge = LSQ_EDGE_MAX if num.dim == 2 else 0.0
+        # the field whose gradient carries the pairs' offset (velocity_gradient's carrier): in 2D the
+        # solid phase's (phase 0) at both nodes of a pair, so the phases' slip never enters it; 1D
+        # each node's own phase
+        self.carrier = 0 if num.dim == 2 else -1
         self.cap = -1
         self.last_impulse = 0.0
 
@@ -130,7 +135,7 @@ class Drag:
         # edge, where the fit would take the phases' slip for a gradient) and drag_exchange's limit
         # |Gbar_ij (x_j - x_i)| <= |v_j - v_i| (self.limit, 2D only: 1D needs no limit and stays as it was)
         twophase.velocity_gradient(P.x, P.v, P.hsm, P.phase, P.active, n, num.kernel_id, num.dim, nl.off,
-                                   nl.nbr, self.G, self.edge)
+                                   nl.nbr, self.G, self.edge, self.carrier)
         twophase.drag_exchange(P.x, P.v, v0 if forced else P.v, forced, self.G, self.limit, mass, P.active, n,
                                self.k_tot, self.F_tot, self.F_max, dt, nl.off, self.pj,
                                self.k_pair, self.cnt, self.dv, self.imp)

@@ -315,13 +315,22 @@ LSQ_EDGE_MAX = 0.2
 
 
 @njit(parallel=True, nogil=True, fastmath=False, cache=True)
-def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G, edge=0.0):
+def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G, edge=0.0, carrier=-1):
     """G[i] = the own-phase velocity gradient at node i, ``G[i, a, b] = d v_a / d x_b``, by the
     kernel-weighted least squares ``G = B M^-1`` with ``M = sum_j w_ij d_ij d_ij^T``,
     ``B = sum_j w_ij (v_j - v_i) d_ij^T``, ``d_ij = x_j - x_i``, ``w_ij = -W'(r)/r`` over the
     own phase's real neighbours within the support: exact for a linear velocity field,
     also one-sided at a front or a wall (ghosts excluded); 0 with fewer neighbours than the
     dimension needs. 1D: only ``G[i, 0, 0]``.
+
+    ``carrier = p >= 0`` (``substeps.Drag`` passes 0, the solid, in 2D): the gradient of phase
+    p's field at every node instead, over its phase-p neighbours only ("own-phase" below then
+    reads "phase-p"). At a node of phase p that is the fit above; at a node of the other phase
+    (whose own velocity is not in phase p's field) the affine fit ``v_j - v_i = a + G d_ij``,
+    the intercept ``a`` eliminated (``M - m m^T / m0``, ``B - b m^T / m0`` with ``m0 = sum
+    w_ij``, ``m = sum w_ij d_ij``, ``b = sum w_ij (v_j - v_i)``): exact for a linear phase-p
+    field. The other phase's velocity, hence the phases' slip, never enters the gradient, and
+    the drag's offset carries the solid's field from node to node.
 
     2D guard: ``G[i] = 0`` where ``det(M) <= LSQ_DET_MIN (tr(M) / 2)^2`` (``LSQ_DET_MIN`` =
     0.25: M's eigenvalue ratio ``lambda_min / lambda_max <= 7 - sqrt(48) = 0.072``, the
@@ -350,8 +359,8 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
     tests/verification/test_two_phase_front_2d.py). With G = 0 at the edges the drag there is
     the uncorrected one (its local diffusion holds the front together, as before the
     correction); the interior keeps the local relative velocity. Neither the mixture's
-    gradient (both phases' neighbours: 13.5 m) nor the solid phase's field at both nodes (11.2
-    m) held that block's front (docs/accuracy-vs-cost.md)."""
+    gradient (both phases' neighbours: 13.5 m) nor the solid phase's field (``carrier`` = 0:
+    11.2 m) held that block's front without it (docs/accuracy-vs-cost.md)."""
     sup = support(kernel_id)
     for i in prange(nreal):
         G[i, 0, 0] = 0.0
@@ -370,9 +379,14 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
         a0 = 0.0
         ax = 0.0
         ay = 0.0
+        mss = 0.0
+        mxs = 0.0
+        mys = 0.0
+        bxs = 0.0
+        bys = 0.0
         for k in range(off[i], off[i + 1]):
             j = nbr[k]
-            if j >= nreal or phase[j] != phase[i] or not active[j]:
+            if j >= nreal or phase[j] != (phase[i] if carrier < 0 else carrier) or not active[j]:
                 continue
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
@@ -397,6 +411,22 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
             bxy += w * dvx * dy
             byx += w * dvy * dx
             byy += w * dvy * dy
+            if phase[j] != phase[i]:  # (carrier >= 0 only) the intercept's sums
+                mss += w
+                mxs += w * dx
+                mys += w * dy
+                bxs += w * dvx
+                bys += w * dvy
+        if mss > 0.0:
+            # node i of the other phase: v_j - v_i = a + G d_ij, the intercept a eliminated (its
+            # Schur complement): M - m m^T / m0, B - b m^T / m0
+            mxx -= mxs * mxs / mss
+            mxy -= mxs * mys / mss
+            myy -= mys * mys / mss
+            bxx -= bxs * mxs / mss
+            bxy -= bxs * mys / mss
+            byx -= bys * mxs / mss
+            byy -= bys * mys / mss
         if dim == 1:
             if mxx > 0.0:
                 G[i, 0, 0] = bxx / mxx
@@ -434,9 +464,11 @@ def drag_exchange(x, v, v0, forced, G, limit, mass, active, nreal, k_tot, F_tot,
     of the relative velocity ``w`` alone.
 
     The pair's relative velocity is the local one, ``w_ij = v_j - v_i - Gbar_ij (x_j - x_i)``
-    with ``Gbar_ij`` the mean of the two nodes' own-phase velocity gradients
-    (``velocity_gradient``): the mean of ``v_w - v_s`` at x_i and at x_j, each phase's velocity
-    carried to the other node linearly. ``v_j - v_i`` alone also holds the flow's own velocity
+    with ``Gbar_ij`` the mean of the velocity gradients ``G`` at the two nodes
+    (``velocity_gradient``; ``substeps.Drag``: each node's own phase's in 1D, the mean of
+    ``v_w - v_s`` at x_i and at x_j, each phase's velocity carried to the other node linearly;
+    in 2D the solid phase's field's at both nodes, the solid's velocity carried from x_i to x_j
+    by the trapezoidal rule, so that the phases' slip cannot enter the offset). ``v_j - v_i`` alone also holds the flow's own velocity
     difference over the pair's distance, and a stiff drag relaxing it averages each phase's
     velocity over the kernel at every step: a viscosity that held a locked, frictionless
     two-phase dam break 30 % behind Ritter's front. ``w_ji = -w_ij``: the exchange stays

@@ -20,7 +20,8 @@ Measured (one thread): the uncorrected drag (G = 0) 0.50 m / 0.04 m/s; each node
 gradient (with both guards) 15.4 m / 12.2 m/s: a fluid node at the front's lateral corner
 loses its solid partners from ~3 s and runs free; the mixture's gradient 13.5 m / 10.6 m/s;
 the solid phase's field at both nodes 11.2 m / 9.7 m/s; with ``velocity_gradient``'s edge guard
-(G = 0 where the own-phase neighbours are one-sided) 0.50 m / 0.07 m/s.
+(G = 0 where the own-phase neighbours are one-sided) 0.50 m / 0.07 m/s; both, as
+``substeps.Drag`` runs them in 2D, 0.46 m / 0.07 m/s.
 """
 
 from __future__ import annotations
