@@ -307,14 +307,60 @@ def drag_fmax(active, nreal, k_tot, F_tot, off, pj, cnt, F_max):
         F_max[i] = m
 
 
+# velocity_gradient's 2D guard: G = 0 where det(M) <= LSQ_DET_MIN (tr(M) / 2)^2 (neighbours nearly on a line)
+LSQ_DET_MIN = 0.25
+# velocity_gradient's 2D edge guard: G = 0 where the own-phase neighbours' kernel-weighted centroid
+# lies more than LSQ_EDGE_MAX h from the node (one-sided: a front, a lateral edge)
+LSQ_EDGE_MAX = 0.2
+
+
 @njit(parallel=True, nogil=True, fastmath=False, cache=True)
-def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G):
+def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr, G, edge=0.0, carrier=-1):
     """G[i] = the own-phase velocity gradient at node i, ``G[i, a, b] = d v_a / d x_b``, by the
     kernel-weighted least squares ``G = B M^-1`` with ``M = sum_j w_ij d_ij d_ij^T``,
     ``B = sum_j w_ij (v_j - v_i) d_ij^T``, ``d_ij = x_j - x_i``, ``w_ij = -W'(r)/r`` over the
     own phase's real neighbours within the support: exact for a linear velocity field,
     also one-sided at a front or a wall (ghosts excluded); 0 with fewer neighbours than the
-    dimension needs. 1D: only ``G[i, 0, 0]``."""
+    dimension needs. 1D: only ``G[i, 0, 0]``.
+
+    ``carrier = p >= 0`` (``substeps.Drag`` passes 0, the solid, in 2D): the gradient of phase
+    p's field at every node instead, over its phase-p neighbours only ("own-phase" below then
+    reads "phase-p"). At a node of phase p that is the fit above; at a node of the other phase
+    (whose own velocity is not in phase p's field) the affine fit ``v_j - v_i = a + G d_ij``,
+    the intercept ``a`` eliminated (``M - m m^T / m0``, ``B - b m^T / m0`` with ``m0 = sum
+    w_ij``, ``m = sum w_ij d_ij``, ``b = sum w_ij (v_j - v_i)``): exact for a linear phase-p
+    field. The other phase's velocity, hence the phases' slip, never enters the gradient, and
+    the drag's offset carries the solid's field from node to node.
+
+    2D guard: ``G[i] = 0`` where ``det(M) <= LSQ_DET_MIN (tr(M) / 2)^2`` (``LSQ_DET_MIN`` =
+    0.25: M's eigenvalue ratio ``lambda_min / lambda_max <= 7 - sqrt(48) = 0.072``, the
+    neighbours' spread across their main direction under 0.27 of that along it), i.e. where
+    node i's own-phase neighbours lie nearly on a line (a thin front, a deposit's edge, a
+    narrow flume's few nodes across). There ``M`` is near-singular and the gradient across the
+    line is fitted to the velocities' scatter over a tiny offset: on Yu Tung-like such gradients
+    put 1e6-1e8 m/s into the drag (``drag_exchange``'s offset ``Gbar (x_j - x_i)``). The plain
+    difference ``v_j - v_i`` is used there instead (the uncorrected drag: a local diffusion,
+    but bounded). The test does not depend on the axes: it also holds where ``det(M) <= 0.25
+    mxx myy`` (the neighbours' offsets correlated, a line at an angle to the axes; since
+    ``mxx myy <= (tr(M) / 2)^2``) and where a line along x or y has a tiny scatter across it
+    (``mxy`` = 0, ``myy`` ~ 0), which the correlation alone does not see.
+
+    2D edge guard (``edge`` > 0; ``substeps.Drag`` passes ``LSQ_EDGE_MAX`` = 0.2 in 2D, 0 in
+    1D): ``G[i] = 0`` also where the own-phase neighbours are one-sided, their kernel-weighted
+    centroid ``|sum_j W_ij d_ij| / sum_j W_ij`` more than ``edge h_i`` from node i (measured on a
+    0.5 m lattice, h = 0.65 m: 0 inside, 0.02-0.03 h on the row next to a straight edge, 0.38 h
+    on the edge's row, 0.67 h at a corner): a front, a lateral edge. There the
+    one-sided fit takes the phases' relative velocity for the flow's own velocity difference
+    (a fluid node slipping ahead of the solid front is fitted as a stretching fluid field), the
+    offset ``Gbar (x_j - x_i)`` cancels the slip, and the drag stops holding the phases
+    together: with the guards above only, two fluid nodes left Yu Tung-like's solid front (111
+    m ahead at 15 s, 49 m/s against the solid's 30 m/s), and a fluid node at the lateral corner
+    of a locked block on a 25 deg plane ran free (15.4 m ahead;
+    tests/verification/test_two_phase_front_2d.py). With G = 0 at the edges the drag there is
+    the uncorrected one (its local diffusion holds the front together, as before the
+    correction); the interior keeps the local relative velocity. Neither the mixture's
+    gradient (both phases' neighbours: 13.5 m) nor the solid phase's field (``carrier`` = 0:
+    11.2 m) held that block's front without it (docs/accuracy-vs-cost.md)."""
     sup = support(kernel_id)
     for i in prange(nreal):
         G[i, 0, 0] = 0.0
@@ -330,9 +376,17 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
         bxy = 0.0
         byx = 0.0
         byy = 0.0
+        a0 = 0.0
+        ax = 0.0
+        ay = 0.0
+        mss = 0.0
+        mxs = 0.0
+        mys = 0.0
+        bxs = 0.0
+        bys = 0.0
         for k in range(off[i], off[i + 1]):
             j = nbr[k]
-            if j >= nreal or phase[j] != phase[i] or not active[j]:
+            if j >= nreal or phase[j] != (phase[i] if carrier < 0 else carrier) or not active[j]:
                 continue
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
@@ -341,10 +395,13 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
             if r2 >= (sup * hsm_ij) ** 2 or r2 == 0.0:
                 continue
             r = math.sqrt(r2)
-            _, dw = W_dW(kernel_id, r, hsm_ij, dim)
+            wk, dw = W_dW(kernel_id, r, hsm_ij, dim)
             w = -dw / r
             if w <= 0.0:
                 continue
+            a0 += wk
+            ax += wk * dx
+            ay += wk * dy
             dvx = v[j, 0] - v[i, 0]
             dvy = v[j, 1] - v[i, 1]
             mxx += w * dx * dx
@@ -354,12 +411,31 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
             bxy += w * dvx * dy
             byx += w * dvy * dx
             byy += w * dvy * dy
+            if phase[j] != phase[i]:  # (carrier >= 0 only) the intercept's sums
+                mss += w
+                mxs += w * dx
+                mys += w * dy
+                bxs += w * dvx
+                bys += w * dvy
+        if mss > 0.0:
+            # node i of the other phase: v_j - v_i = a + G d_ij, the intercept a eliminated (its
+            # Schur complement): M - m m^T / m0, B - b m^T / m0
+            mxx -= mxs * mxs / mss
+            mxy -= mxs * mys / mss
+            myy -= mys * mys / mss
+            bxx -= bxs * mxs / mss
+            bxy -= bxs * mys / mss
+            byx -= bys * mxs / mss
+            byy -= bys * mys / mss
         if dim == 1:
             if mxx > 0.0:
                 G[i, 0, 0] = bxx / mxx
             continue
+        if edge > 0.0 and not math.sqrt(ax * ax + ay * ay) <= edge * hsm[i] * a0:
+            continue  # one-sided neighbours (a front, an edge): G = 0
         det = mxx * myy - mxy * mxy
-        if not det > 1e-12 * (mxx * myy + 1e-300):
+        htr = 0.5 * (mxx + myy)  # tr(M) / 2
+        if not det > LSQ_DET_MIN * htr * htr or not det > 0.0:
             continue
         ixx = myy / det
         ixy = -mxy / det
@@ -371,7 +447,8 @@ def velocity_gradient(x, v, hsm, phase, active, nreal, kernel_id, dim, off, nbr,
 
 
 @njit(parallel=True, nogil=True, fastmath=False, cache=True)
-def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt, dv, impulse):
+def drag_exchange(x, v, v0, forced, G, limit, mass, active, nreal, k_tot, F_tot, F_max, dt, off, pj, k_pair, cnt,
+                  dv, impulse):
     """dv[i] = sum_j J_ij / m_i; impulse[i] = sum_j J_ij (for the conservation check).
 
     ``v`` are the velocities after the step's other forces, ``v0`` those at its start. With
@@ -387,13 +464,33 @@ def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max,
     of the relative velocity ``w`` alone.
 
     The pair's relative velocity is the local one, ``w_ij = v_j - v_i - Gbar_ij (x_j - x_i)``
-    with ``Gbar_ij`` the mean of the two nodes' own-phase velocity gradients
-    (``velocity_gradient``): the mean of ``v_w - v_s`` at x_i and at x_j, each phase's velocity
-    carried to the other node linearly. ``v_j - v_i`` alone also holds the flow's own velocity
+    with ``Gbar_ij`` the mean of the velocity gradients ``G`` at the two nodes
+    (``velocity_gradient``; ``substeps.Drag``: each node's own phase's in 1D, the mean of
+    ``v_w - v_s`` at x_i and at x_j, each phase's velocity carried to the other node linearly;
+    in 2D the solid phase's field's at both nodes, the solid's velocity carried from x_i to x_j
+    by the trapezoidal rule, so that the phases' slip cannot enter the offset). ``v_j - v_i`` alone also holds the flow's own velocity
     difference over the pair's distance, and a stiff drag relaxing it averages each phase's
     velocity over the kernel at every step: a viscosity that held a locked, frictionless
     two-phase dam break 30 % behind Ritter's front. ``w_ji = -w_ij``: the exchange stays
-    equal and opposite. Pass ``G = 0`` for the uncorrected difference (``substeps.Drag`` does in 2D)."""
+    equal and opposite. Pass ``G = 0`` for the uncorrected difference.
+
+    The drag is that of thesis eq. 3.174, ``C h (v_w - v_s)``: a force on the relative velocity
+    of the two phases *at the same point*. Relaxing the raw ``v_j - v_i`` of a solid and a
+    fluid node a kernel length apart instead, a locked drag (tau << dt) moves every node most of
+    the way to the other phase's kernel mean at every step, whatever dt: a numerical velocity
+    diffusion of about h^2 / dt that grows as dt shrinks (2D Yu Tung-like's runout 514 / 530 /
+    558 m at CFL 0.25 / 0.125 / 0.0625, docs/accuracy-vs-cost.md). The offset takes it out.
+
+    With ``limit`` (``substeps.Drag`` sets it in 2D) each pair's offset ``o = Gbar_ij (x_j - x_i)``
+    is scaled down to at most the raw difference's length, ``|o| <= |v_j - v_i|`` (direction
+    kept): the offset can only remove the pair's own velocity difference, never add a larger
+    one. A 2D least-squares gradient that ``velocity_gradient``'s guard lets through can still be
+    poor where the neighbours are few, and a gradient guarded by ``det(M) <= 0.25 mxx myy``
+    alone spiked a node to 56-1412 m/s on Yu Tung-like. With the limit ``|w_ij| <= 2 |v_j -
+    v_i|``: a pair's exchange is never more than twice the uncorrected one's. For a smooth field
+    it does not bind (``u = U sin(k x)`` with exact gradients: ``|o| / |v_j - v_i| = (k d / 2)
+    cot(k d / 2) < 1``). In 1D (``limit`` false) the offset is not limited: one neighbour each
+    side fits the 1D gradient well, and the 1D dam breaks stay as they were."""
     for i in prange(nreal):
         dv[i, 0] = 0.0
         dv[i, 1] = 0.0
@@ -428,8 +525,18 @@ def drag_exchange(x, v, v0, forced, G, mass, active, nreal, k_tot, F_tot, F_max,
             dy = x[j, 1] - x[i, 1]
             ox = 0.5 * ((G[i, 0, 0] + G[j, 0, 0]) * dx + (G[i, 0, 1] + G[j, 0, 1]) * dy)
             oy = 0.5 * ((G[i, 1, 0] + G[j, 1, 0]) * dx + (G[i, 1, 1] + G[j, 1, 1]) * dy)
-            wx = v[j, 0] - v[i, 0] - ox
-            wy = v[j, 1] - v[i, 1] - oy
+            rx = v[j, 0] - v[i, 0]
+            ry = v[j, 1] - v[i, 1]
+            if limit:
+                # |o| <= |v_j - v_i| (symmetric in i, j: the exchange stays equal and opposite)
+                o2 = ox * ox + oy * oy
+                r2 = rx * rx + ry * ry
+                if o2 > r2:
+                    sc = math.sqrt(r2 / o2)
+                    ox *= sc
+                    oy *= sc
+            wx = rx - ox
+            wy = ry - oy
             if forced:
                 w0x = v0[j, 0] - v0[i, 0] - ox
                 w0y = v0[j, 1] - v0[i, 1] - oy
