@@ -446,17 +446,21 @@ class Gridder:
                      cl.xmin, cl.ymin, cl.size, cl.ncx, cl.ncy, b, todo)
         return b
 
-    def accumulate(self, x, vol, hsm, speed, pb, p_rel, active, pore, pairs=None, b=None) -> bool:
+    def accumulate(self, x, vol, hsm, speed, pb, p_rel, active, pore, pairs=None, b=None, gact=None,
+                   pressures=None) -> bool:
         """Scatter the nodes into the sums; False when no node is active (nothing gridded).
         ``pairs``: as ``lengths``; ``b``: the gridding lengths already made (``lengths`` over
         ``active & (vol > 0)``), so that the scatter needs nothing of the gridder but its sums
-        (``Recorder`` runs it beside the time loop)."""
-        act = active & (vol > 0)
+        (``Recorder`` runs it beside the time loop); ``gact`` (``active & (vol > 0)``) and
+        ``pressures`` (see below) as the caller already has them, else made here."""
+        act = active & (vol > 0) if gact is None else gact
         ter = self.ter
         if b is None:
             b = self.lengths(x, hsm, act, pore, pairs) if act.any() else np.zeros(x.shape[0])
         # a one-phase run without pore pressure: the pore sums equal (Wp = Wa) or are zero (Sp, Sr)
-        self._pressures = not (bool(pore.all()) and not pb.any() and not p_rel.any())
+        if pressures is None:
+            pressures = not (bool(pore.all()) and not pb.any() and not p_rel.any())
+        self._pressures = pressures
         self.n_tiles = scatter(x, vol, b, speed, pb, p_rel, act, pore, self.kernel_id, self.dim, ter.x0, ter.y0,
                                ter.dx, ter.dy, self.TILE, self._mark, self._tiles, self.n_tiles,
                                self.Wa, self.Sv, self.Wp, self.Sp, self.Sr, self._pressures)

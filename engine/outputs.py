@@ -23,9 +23,41 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from numba import njit
 
 from engine.gridding import Gridder
 from engine.terrain import Terrain
+
+
+@njit(cache=True, nogil=True)
+def step_fields(active, H, vol, hn, gl, H_mix, cos, pb, rho_b, act, gact, p_rel):
+    """What ``Recorder.step`` grids of a step, in one pass into the given arrays: ``act`` the
+    active nodes with depth, ``gact`` those of them with volume (the nodes gridded), ``p_rel``
+    = p_b / (rho_b g cos h) of the mixture (eq. 5.3, as the snapshots; 0 where the normal depth
+    is under 1e-9 m or there is no load, and everywhere when rho_b is 0). The same operations in
+    the same order as the array expressions they replace, so the values are the same bits.
+    Returns (any node gridded, any p_b nonzero, any p_rel nonzero)."""
+    any_g = False
+    any_pb = False
+    any_pr = False
+    for i in range(active.shape[0]):
+        a = active[i] and H[i] > 0
+        act[i] = a
+        g = a and vol[i] > 0
+        gact[i] = g
+        any_g = any_g or g
+        if pb[i] != 0.0:
+            any_pb = True
+        r = 0.0
+        if rho_b > 0:
+            hn_i = hn[i] if a else 0.0
+            gh = gl[i] * (H_mix[i] * cos[i] if a else 0.0)
+            if hn_i > 1e-9 and gh > 0:
+                r = pb[i] / gh / rho_b
+        p_rel[i] = r
+        if r != 0.0:
+            any_pr = True
+    return any_g, any_pb, any_pr
 
 
 class FrameSink:
@@ -106,6 +138,9 @@ class Recorder:
         footprint the stop rule reads is the one through the step before, in both."""
         self.overlap = overlap
         self._pending = None  # the step being gridded on the second thread
+        self._bufs = None  # the per-step arrays of ``step`` (two sets, ``_buffers``)
+        self._turn = 0
+        self._ones = None
         self._shown = 0  # the footprint through the step before the last ``step``
         self.kernel_scale = kernel_scale
         self.gridder = Gridder(ter, dim, kernel_id, kernel_scale, smoothing_factor)
@@ -160,8 +195,8 @@ class Recorder:
             pending, self._pending = self._pending, None
             pending.result()
 
-    def _grid_step(self, x, vol, hsm, speed, pb, p_rel, act, pore, b) -> None:
-        self.gridder.accumulate(x, vol, hsm, speed, pb, p_rel, act, pore, b=b)
+    def _grid_step(self, x, vol, hsm, speed, pb, p_rel, act, pore, b, gact, pressures) -> None:
+        self.gridder.accumulate(x, vol, hsm, speed, pb, p_rel, act, pore, b=b, gact=gact, pressures=pressures)
         self._fold_peaks()
 
     def share_pairs(self, pairs) -> None:
@@ -170,24 +205,39 @@ class Recorder:
         gridding lengths read them where they are exact (``Gridder.lengths``)."""
         self.pairs = pairs
 
+    def _buffers(self, n: int) -> dict:
+        """Two sets of the per-step arrays, used in turn: with ``overlap`` the second thread still
+        reads one set while the next step fills the other (``step`` joins it before the set is
+        used again)."""
+        if self._bufs is None or self._bufs[0]["act"].shape[0] != n:
+            self._bufs = [{"act": np.zeros(n, np.bool_), "gact": np.zeros(n, np.bool_), "p_rel": np.zeros(n)}
+                          for _ in range(2)]
+            self._ones = np.ones(n, np.bool_)
+        self._turn ^= 1
+        return self._bufs[self._turn]
+
     def step(self, P, rhs0, t: float) -> None:
-        """Every time step: fold the nodes' state into the peak rasters (not only at output times)."""
-        act = P.active & (P.H > 0)
-        hn = np.where(act, rhs0.hn, 0.0)
-        gh = rhs0.gl * np.where(act, rhs0.H_mix * rhs0.cos, 0.0)  # g cos h of the mixture (eq. 5.3), as the snapshots
-        if self.rho_b > 0:
-            p_rel = np.where((hn > 1e-9) & (gh > 0), P.pb / np.where(gh > 0, gh, 1.0) / self.rho_b, 0.0)
+        """Every time step: fold the nodes' state into the peak rasters (not only at output times).
+        The per-node fields are made in one pass (``step_fields``) into arrays made once, and
+        what the gridder would decide of them (which nodes, whether any carries a pressure) is
+        decided here, so that the second thread runs only the kernels."""
+        buf = self._buffers(P.n)
+        act, gact, p_rel = buf["act"], buf["gact"], buf["p_rel"]
+        any_g, any_pb, any_pr = step_fields(P.active, P.H, P.vol, rhs0.hn, rhs0.gl, rhs0.H_mix, rhs0.cos, P.pb,
+                                            float(self.rho_b), act, gact, p_rel)
+        if P.phase is None:
+            pore, pore_all = self._ones, True
         else:
-            p_rel = np.zeros(P.n)
-        pore = np.ones(P.n, np.bool_) if P.phase is None else (P.phase == 0)
+            pore = P.phase == 0
+            pore_all = bool(pore.all())
+        pressures = not (pore_all and not any_pb and not any_pr)  # as ``Gridder.accumulate`` decides
         # the gridding lengths here (they read the depth pass's pairs, which the next evaluation
         # overwrites); the scatter and the fold, on copies, beside the next step's physics
         if self.overlap is None:
             import numba
 
             self.overlap = P.n >= OVERLAP_MIN_NODES and cores() > numba.get_num_threads()
-        gact = act & (P.vol > 0)
-        if gact.any():
+        if any_g:
             b = self.gridder.lengths(P.x, P.hsm, gact, pore, None if self.pairs is None else self.pairs())
             if self.overlap:
                 b = b.copy()  # the next step's lengths are made in the same array while this one scatters
@@ -197,9 +247,9 @@ class Recorder:
         self._shown = self.n_reached
         if self.overlap:  # the second thread works on copies: the time loop overwrites these arrays
             self._pending = _pool().submit(self._grid_step, P.x.copy(), P.vol.copy(), P.hsm, rhs0.speed.copy(),
-                                           P.pb.copy(), p_rel, act, pore, b)
+                                           P.pb.copy(), p_rel, act, pore, b, gact, pressures)
         else:
-            self._grid_step(P.x, P.vol, P.hsm, rhs0.speed, P.pb, p_rel, act, pore, b)
+            self._grid_step(P.x, P.vol, P.hsm, rhs0.speed, P.pb, p_rel, act, pore, b, gact, pressures)
         self._stepped_t = t
 
     # ------------------------------------------------------------------ per output time

@@ -427,10 +427,41 @@ class Smoothing:
     def __call__(self, P, rhs0, inc, dt):
         if self.kind == "monaghan":
             H_new = np.maximum(P.H + inc.dH, 1e-12)
-            P.hsm = np.clip(self.kmon * (P.vol / H_new) ** (1.0 / self.dim), self.hsm_lo, self.hsm_hi)
+            h = self.kmon * (P.vol / H_new) ** (1.0 / self.dim)
         else:
             ratio = np.maximum(1.0 + inc.dH / np.maximum(P.H, 1e-12), 1e-3)
-            P.hsm = np.clip(P.hsm * ratio ** (-1.0 / self.dim), self.hsm_lo, self.hsm_hi)
+            h = P.hsm * ratio ** (-1.0 / self.dim)
+        # np.clip's values (NaN kept) without its wrapper's cost; a new array each step: the peak
+        # rasters' second thread may still read the last one (``Recorder.step``)
+        np.maximum(h, self.hsm_lo, out=h)
+        P.hsm = np.minimum(h, self.hsm_hi, out=h)
+
+
+_NO_MASK = np.zeros((1, 1), np.bool_)
+
+
+@njit(cache=True, nogil=True)
+def nodes_inside(x, active, xl, xr, yl, yr, two_d, mask, has_mask, x0, y0, dx, dy, out):
+    """``Terrain.inside`` of every node into ``out`` (within the DTM's extent [xl, xr] x [yl, yr],
+    the y bounds in 2D only, and, with ``has_mask``, off the nodata cells: the nearest cell,
+    ``rint((x - x0) / dx)`` clipped to the raster, as ``Terrain.nearest_cell``); returns whether
+    an active node is outside (one pass, no arrays made)."""
+    ny, nx = mask.shape
+    any_out = False
+    for i in range(x.shape[0]):
+        px = x[i, 0]
+        py = x[i, 1]
+        ok = px >= xl and px <= xr
+        if two_d:
+            ok = ok and py >= yl and py <= yr
+        if ok and has_mask:
+            ix = min(max(np.int64(np.rint((px - x0) / dx)), 0), nx - 1)
+            iy = min(max(np.int64(np.rint((py - y0) / dy)), 0), ny - 1) if ny > 1 else 0
+            ok = not mask[iy, ix]
+        out[i] = ok
+        if active[i] and not ok:
+            any_out = True
+    return any_out
 
 
 class LeaveDomain:
@@ -441,12 +472,24 @@ class LeaveDomain:
 
     def __init__(self, terrain):
         self.terrain = terrain
+        self._inside = None
+        self._mask_of, self._has_mask = False, False  # the nodata mask last tested and whether it has a cell
         self.volume_out = 0.0
         self.volume_out_phase = [0.0, 0.0]  # (solid or mixture, fluid)
         self.by_edge = {e: [0.0, 0] for e in self.EDGES}  # volume (m3), nodes
 
     def __call__(self, P, rhs0, inc, dt):
-        inside = self.terrain.inside(P.x)
+        ter = self.terrain
+        if self._inside is None or self._inside.shape[0] != P.n:
+            self._inside = np.empty(P.n, np.bool_)
+        mask = ter.nodata_mask
+        has_mask = mask is not None and bool(mask.any()) if mask is not self._mask_of else self._has_mask
+        self._mask_of, self._has_mask = mask, has_mask  # the raster's test once, not every step
+        x0, x1, y0, y1 = ter.extent()
+        if not nodes_inside(P.x, P.active, x0, x1, y0, y1, ter.z.shape[0] > 1, mask if has_mask else _NO_MASK,
+                            has_mask, ter.x0, ter.y0, ter.dx, ter.dy, self._inside):
+            return
+        inside = self._inside.copy()
         gone = P.active & ~inside
         if gone.any():
             self._count_edges(P, gone)
