@@ -82,6 +82,7 @@ def one(peers: Path, profile: str | None = None) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--warmup", type=int, default=1, help="untimed runs first (the kernels compile or load)")
     ap.add_argument("--profile", default=None)
     ap.add_argument("--peers", default=str(ROOT.parent / "shared" / "peers"))
     ap.add_argument("--label", default="run")
@@ -94,7 +95,8 @@ def main(argv=None) -> int:
 
         outputs.OVERLAP_MIN_NODES = 1 << 62
     peers = Path(a.peers)
-    one(peers)  # compile / load the kernels from the cache, not timed
+    for _ in range(a.warmup):  # compile / load the kernels from the cache, not timed
+        one(peers)
     runs = [one(peers) for _ in range(a.repeat)]
     if a.profile:
         one(peers, a.profile)

@@ -294,10 +294,11 @@ def scatter(x, vol, b, speed, pb, p_rel, active, pore, kernel_id, dim, x0, y0, d
 
 @njit(cache=True, nogil=True)
 def update_peaks(tiles, n, tile, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, threshold,
-                 max_depth, max_speed, max_pb, max_p_rel):
+                 max_depth, max_speed, max_pb, max_p_rel, pressures=True):
     """The running maxima over the listed tiles (``scatter``): depth everywhere; speed where the
     depth reaches ``threshold`` (where the flow counts as present); the pore pressures where it
-    is wet (depth above ``dry``). Returns the number of cells whose peak depth crossed
+    is wet (depth above ``dry``); ``pressures`` False (``scatter``'s: Wp is Wa, Sp and Sr zero)
+    folds their quotients, +0.0, without dividing. Returns the number of cells whose peak depth crossed
     ``threshold`` in this call (from ``<= threshold`` to ``> threshold``): the footprint grows by
     that many, so a caller keeps its count without a pass over the raster."""
     ny, nx = Wa.shape
@@ -320,7 +321,13 @@ def update_peaks(tiles, n, tile, Wa, Sv, Wp, Sp, Sr, scale, cos_grid, dry, thres
                     v = Sv[iy, ix] / w
                     if v > max_speed[iy, ix]:
                         max_speed[iy, ix] = v
-                if hn > dry and Wp[iy, ix] > 0.0:
+                if not pressures:  # Wp is Wa (> 0) and Sp, Sr are zero: both quotients are +0.0
+                    if hn > dry:
+                        if 0.0 > max_pb[iy, ix]:
+                            max_pb[iy, ix] = 0.0
+                        if 0.0 > max_p_rel[iy, ix]:
+                            max_p_rel[iy, ix] = 0.0
+                elif hn > dry and Wp[iy, ix] > 0.0:
                     p = Sp[iy, ix] / Wp[iy, ix]
                     if p > max_pb[iy, ix]:
                         max_pb[iy, ix] = p
@@ -489,7 +496,8 @@ class Gridder:
         """Fold the last ``accumulate`` into the running maxima; returns the cells whose peak
         depth crossed ``threshold`` (see ``update_peaks``)."""
         return update_peaks(self._tiles, self.n_tiles, self.TILE, self.Wa, self.Sv, self._wp(), self.Sp, self.Sr, self.scale,
-                     self.cos_grid, self.DRY, threshold, max_depth, max_speed, max_pb, max_p_rel)
+                     self.cos_grid, self.DRY, threshold, max_depth, max_speed, max_pb, max_p_rel,
+                     self._pressures)
 
     def _wp(self) -> np.ndarray:
         """The pore nodes' weight sum of the last ``accumulate`` (Wa itself when they are all the nodes
