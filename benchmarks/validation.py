@@ -571,7 +571,8 @@ def write_real(runs: dict) -> None:
     if a >= 0 and b > a:
         text = text[:a] + sec + text[b + len(REAL_END) + 1:]
     else:
-        cut = text.find("## Reading")
+        cut = text.find("\n## Reading")
+        cut = cut + 1 if cut >= 0 else -1
         text = text[:cut] + sec + "\n" + text[cut:] if cut >= 0 else text + "\n" + sec
     md.write_text(text)
     res = {"machine": platform.node(), "cpu": platform.processor() or platform.machine(),
@@ -602,8 +603,8 @@ def main(argv=None):
     if a.notes_only:
         md = ROOT / "docs" / "validation.md"
         text = md.read_text()
-        cut = text.find("## Reading")
-        md.write_text((text[:cut] if cut >= 0 else text + "\n") + NOTES_FILE.read_text())
+        cut = text.find("\n## Reading")  # at a line start: the real cases' "### Reading" is not it
+        md.write_text((text[:cut + 1] if cut >= 0 else text + "\n") + NOTES_FILE.read_text())
         return
     runs = {c: run_flume(SCEN / f"trondheim_flume_{c}_thesis.toml", a.nodes) for c in CASES}
     for c, r in runs.items():
