@@ -51,10 +51,10 @@ LENGTH, U, WAVE, T = 40.0, 1.0, 12.0, 0.2
 WIDTH = 16.0  # the 2D layer's width (y in [-8, 8] m)
 
 
-def _drag_loss(dt: float, dim: int = 1) -> float:
-    """max |v(T) - u| over the interior nodes after T / dt drag steps (``dim`` 2: the same
-    field ``u(x)`` on a 2D layer of 80 x 32 nodes per phase, side walls; interior 5 m from
-    every wall)."""
+def locked_layer(dim: int = 1):
+    """(P, model, rhs0, drag, phys, num): the saturated layer of the module docstring (``dim`` 2:
+    80 x 32 nodes per phase, side walls), its right-hand side evaluated once, and its drag
+    sub-step; the velocities are the caller's to set (also tests/verification/test_two_phase_drag_2d.py)."""
     terrain = {"kind": "plane", "slope_deg": 0.0, "length": LENGTH, "cell": 0.5, "end_walls": True}
     box = {"x": [0.0, LENGTH], "thickness": H}
     if dim == 2:
@@ -73,17 +73,23 @@ def _drag_loss(dt: float, dim: int = 1) -> float:
     })
     scene = build_scene(scn, None)
     phys, num, P, choice = api.prepare(scn, scene)
-    assert choice["phases"] == 2
-    u = U * np.sin(2.0 * math.pi * P.x[:, 0] / WAVE)
-    P.v[:, 0] = u
-    P.v[:, 1] = 0.0
+    assert choice["phases"] == 2 and num.dim == dim
     walls = np.ascontiguousarray(scene.walls, dtype=np.float64).reshape(-1, 4)
     model = model_for(P, scene.terrain, walls, phys, num)
     model.prepare(P, 4)
     rhs0 = model.stages[0]
     model.evaluate(P, P.x, P.v, rhs0)
     model.accept(P, rhs0)
-    drag = Drag(model, phys, num)
+    return P, model, rhs0, Drag(model, phys, num), phys, num
+
+
+def _drag_loss(dt: float, dim: int = 1) -> float:
+    """max |v(T) - u| over the interior nodes after T / dt drag steps (``dim`` 2: the same
+    field ``u(x)`` on the 2D layer; interior 5 m from every wall)."""
+    P, model, rhs0, drag, phys, num = locked_layer(dim)
+    u = U * np.sin(2.0 * math.pi * P.x[:, 0] / WAVE)
+    P.v[:, 0] = u
+    P.v[:, 1] = 0.0
     inc = Increment(x0=P.x.copy(), dH=np.zeros(P.n))
     for _ in range(int(round(T / dt))):
         drag(P, rhs0, inc, dt)

@@ -45,6 +45,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.bench_rhs import emit, machine  # noqa: E402
+from benchmarks.bench_stop_window import apply_overrides  # noqa: E402
 
 PEERS = ROOT.parent / "shared" / "peers" / "data"
 WATCH, FRAC = 10.0, 0.01
@@ -61,12 +62,7 @@ def _scenario(scene: str, out: str, overrides: list[str]):
     scn = load_scenario(path)
     scn.report.snapshots = False
     scn.report.quicklook = False
-    for kv in overrides:
-        key, _, val = kv.partition("=")
-        sec, name = key.split(".")
-        obj = getattr(scn, sec)
-        cur = getattr(obj, name)
-        setattr(obj, name, val if isinstance(cur, str) else type(cur)(float(val)) if cur is not None else float(val))
+    apply_overrides(scn, overrides)
     return scn, path
 
 

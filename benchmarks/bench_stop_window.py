@@ -30,6 +30,16 @@ from benchmarks.bench_rhs import emit, machine  # noqa: E402
 PEERS = ROOT.parent / "shared" / "peers" / "data"
 
 
+def apply_overrides(scn, overrides: list[str]) -> None:
+    """Set ``SECTION.KEY=VALUE`` overrides on a loaded scenario (numbers cast to the field's type)."""
+    for kv in overrides:
+        key, _, val = kv.partition("=")
+        sec, name = key.split(".")
+        obj = getattr(scn, sec)
+        cur = getattr(obj, name)
+        setattr(obj, name, val if isinstance(cur, str) else type(cur)(float(val)) if cur is not None else float(val))
+
+
 def run(scene: str, out: str, overrides: list[str]) -> dict:
     import numba
 
@@ -43,12 +53,7 @@ def run(scene: str, out: str, overrides: list[str]) -> dict:
         work = Path(out).resolve().parent
         path = engine_scenario(PEERS / scene / "Inputs", scene, "standard", [], work)
     scn = load_scenario(path)
-    for kv in overrides:
-        key, _, val = kv.partition("=")
-        sec, name = key.split(".")
-        obj = getattr(scn, sec)
-        cur = getattr(obj, name)
-        setattr(obj, name, val if isinstance(cur, str) else type(cur)(float(val)) if cur is not None else float(val))
+    apply_overrides(scn, overrides)
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     scene_, rec, res, choice = api.simulate_scenario(scn, path.parent)

@@ -36,12 +36,10 @@ import math
 import numpy as np
 import pytest
 
-from engine import api, twophase
-from engine.config import load_scenario
+from benchmarks.bench_drag_step import locked_layer
+from engine import twophase
 from engine.kernels import support
-from engine.rhs import model_for
-from engine.scene import build_scene
-from engine.substeps import Drag, Increment
+from engine.substeps import Increment
 
 RHO_S, RHO_W, N_POR, H = 2500.0, 1000.0, 0.6, 2.0
 LENGTH, WIDTH, U, WAVE = 40.0, 16.0, 1.0, 12.0
@@ -49,30 +47,9 @@ MARGIN = 5.0
 
 
 def _layer_2d():
-    """(P, model, rhs0, drag, phys, num) of the locked 2D two-phase layer after one evaluation."""
-    scn = load_scenario({
-        "scenario": {"name": "locked-drag-2d", "end_time": 0.2, "dimension": 2},
-        "terrain": {"kind": "plane", "slope_deg": 0.0, "length": LENGTH, "width": WIDTH, "cell": 0.5,
-                    "end_walls": True, "side_walls": True},
-        "release": {"box": {"x": [0.0, LENGTH], "y": [-0.5 * WIDTH, 0.5 * WIDTH], "thickness": H},
-                    "solid_fraction": 1.0 - N_POR},
-        "material": {"rho_s": RHO_S, "rho_w": RHO_W},
-        "model": {"phases": 2, "rheology": {"law": "frictional", "mu": 0.5},
-                  "fluid_rheology": {"law": "newtonian", "mu": 1e-3},
-                  "interaction": {"law": "anderson_jackson", "V_T": 0.01, "m": 1.0},
-                  "pore_pressure": {"model": "none"}},
-        "numerics": {"spacing": 0.5, "smoothing": "constant", "integrator": "rk4", "stop_ke_fraction": 0.0},
-    })
-    scene = build_scene(scn, None)
-    phys, num, P, choice = api.prepare(scn, scene)
-    assert choice["phases"] == 2 and num.dim == 2
-    walls = np.ascontiguousarray(scene.walls, dtype=np.float64).reshape(-1, 4)
-    model = model_for(P, scene.terrain, walls, phys, num)
-    model.prepare(P, 4)
-    rhs0 = model.stages[0]
-    model.evaluate(P, P.x, P.v, rhs0)
-    model.accept(P, rhs0)
-    return P, model, rhs0, Drag(model, phys, num), phys, num
+    """(P, model, rhs0, drag, phys, num) of the locked 2D two-phase layer after one evaluation
+    (the benchmark's layer: 40 m x 16 m, 0.5 m lattice, side walls, V_T = 0.01 m/s)."""
+    return locked_layer(2)
 
 
 def _shared_field_change(component: int, steps: int, dt: float = 0.01) -> tuple[float, int]:
