@@ -456,7 +456,7 @@ _NO_MASK = np.zeros((1, 1), np.bool_)
 
 @njit(cache=True, nogil=True)
 def nodes_inside(x, active, xl, xr, yl, yr, two_d, mask, has_mask, x0, y0, dx, dy, out):
-    """``Terrain.inside`` of every node into ``out`` (within the DTM's extent [xl, xr] x [yl, yr],
+    """Whether each node is on the terrain, into ``out`` (within the DTM's extent [xl, xr] x [yl, yr],
     the y bounds in 2D only, and, with ``has_mask``, off the nodata cells: the nearest cell,
     ``rint((x - x0) / dx)`` clipped to the raster, as ``Terrain.nearest_cell``); returns whether
     an active node is outside (one pass, no arrays made)."""

@@ -86,16 +86,6 @@ class Terrain:
         sample_many(self.derivs, self.x0, self.y0, self.dx, self.dy, x, out)
         return out
 
-    def inside(self, x: np.ndarray) -> np.ndarray:
-        x0, x1, y0, y1 = self.extent()
-        ok = (x[:, 0] >= x0) & (x[:, 0] <= x1)
-        if self.z.shape[0] > 1:
-            ok &= (x[:, 1] >= y0) & (x[:, 1] <= y1)
-        if self.nodata_mask is not None and self.nodata_mask.any():
-            ix, iy = self.nearest_cell(x)
-            ok &= ~self.nodata_mask[iy, ix]
-        return ok
-
     def nearest_cell(self, x: np.ndarray):
         ny, nx = self.z.shape
         ix = np.clip(np.rint((x[:, 0] - self.x0) / self.dx).astype(np.int64), 0, nx - 1)
